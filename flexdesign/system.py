@@ -1,0 +1,154 @@
+"""Symbolic continuous-time systems: the one representation shared by simulation, analysis and FMU.
+
+A :class:`SymbolicSystem` holds CasADi ``SX`` expressions
+
+    dx/dt = ode(t, x, u, p),    y = output(t, x, u, p)
+
+together with tables that name every scalar in ``x``, ``u``, ``p`` and ``y`` (unit, description,
+start or nominal value, bounds).  The plant, the controller and the closed loop are built once as
+such systems (:mod:`flexdesign.closedloop`); :mod:`analysis` linearises them with CasADi Jacobians
+and :mod:`fmu` exports them with ``casadi.DaeBuilder``.  Nothing downstream re-types an equation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Variable", "SymbolicSystem"]
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One scalar of a symbolic system.
+
+    Attributes
+    ----------
+    name : str
+        Identifier, unique within its system (valid C/FMI name: letters, digits, ``_``).
+    unit : str
+        Unit string, e.g. ``"rad"``, ``"V"``, ``"V.s2/rad"``; ``""`` for dimensionless.
+    description : str
+        One-line human-readable description.
+    value : float
+        Start value (states, inputs) or nominal value (parameters); NaN for outputs.
+    min, max : float or None
+        Physically admissible range (inclusive), ``None`` when unbounded.
+    min_exclusive : bool
+        True when ``min`` itself is not admissible (e.g. a strictly positive inertia).
+    """
+
+    name: str
+    unit: str
+    description: str
+    value: float = float("nan")
+    min: float | None = None
+    max: float | None = None
+    min_exclusive: bool = False
+
+    def admits(self, value: float) -> bool:
+        """Return True when ``value`` is finite and inside the admissible range."""
+        if not np.isfinite(value):
+            return False
+        if self.min is not None:
+            if value < self.min or (self.min_exclusive and value == self.min):
+                return False
+        return self.max is None or value <= self.max
+
+
+@dataclass(frozen=True)
+class SymbolicSystem:
+    """A continuous-time system as CasADi expressions with named scalars.
+
+    Attributes
+    ----------
+    name : str
+        Short identifier (``"closed_loop"``, ``"plant"``, ``"controller"``).
+    description : str
+        One-line description.
+    t, x, u, p : casadi.SX
+        Time (scalar) and column vectors of state, input and parameter symbols.
+    ode : casadi.SX
+        ``dx/dt``, same length as ``x``.
+    output : casadi.SX
+        Output expressions, same length as ``outputs``.
+    states, inputs, parameters, outputs : tuple of Variable
+        Tables naming each scalar, in the order of ``x``, ``u``, ``p`` and ``output``.
+    """
+
+    name: str
+    description: str
+    t: ca.SX
+    x: ca.SX
+    u: ca.SX
+    p: ca.SX
+    ode: ca.SX
+    output: ca.SX
+    states: tuple[Variable, ...]
+    inputs: tuple[Variable, ...]
+    parameters: tuple[Variable, ...]
+    outputs: tuple[Variable, ...]
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for label, sym, table in (
+            ("x", self.x, self.states),
+            ("u", self.u, self.inputs),
+            ("p", self.p, self.parameters),
+            ("output", self.output, self.outputs),
+        ):
+            if sym.numel() != len(table):
+                raise ValueError(f"{self.name}: {label} has {sym.numel()} entries, table {len(table)}")
+        if self.ode.numel() != self.x.numel():
+            raise ValueError(f"{self.name}: ode has {self.ode.numel()} entries, x {self.x.numel()}")
+        names = [v.name for v in (*self.states, *self.inputs, *self.parameters, *self.outputs)]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"{self.name}: duplicate variable names {dup}")
+
+    # -- convenient views -------------------------------------------------------------------------
+    def function(self) -> ca.Function:
+        """``casadi.Function(name, [t, x, u, p], [ode, output])`` (cached)."""
+        if "f" not in self._cache:
+            self._cache["f"] = ca.Function(
+                self.name, [self.t, self.x, self.u, self.p], [self.ode, self.output],
+                ["t", "x", "u", "p"], ["ode", "output"],
+            )
+        return self._cache["f"]
+
+    @property
+    def x0(self) -> np.ndarray:
+        """Start values of the states."""
+        return np.array([v.value for v in self.states], dtype=float)
+
+    @property
+    def u0(self) -> np.ndarray:
+        """Nominal (start) values of the inputs."""
+        return np.array([v.value for v in self.inputs], dtype=float)
+
+    @property
+    def p0(self) -> np.ndarray:
+        """Nominal values of the parameters (from the parameter set the system was built from)."""
+        return np.array([v.value for v in self.parameters], dtype=float)
+
+    def index(self, name: str) -> tuple[str, int]:
+        """Return ``(kind, position)`` of a named scalar; kind is x, u, p or y."""
+        for kind, table in (("x", self.states), ("u", self.inputs), ("p", self.parameters),
+                            ("y", self.outputs)):
+            for i, v in enumerate(table):
+                if v.name == name:
+                    return kind, i
+        raise KeyError(f"{self.name}: no variable named {name!r}")
+
+    def parameter_vector(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
+        """Nominal parameter vector with selected entries replaced by name."""
+        p = self.p0.copy()
+        for key, value in (overrides or {}).items():
+            kind, i = self.index(key)
+            if kind != "p":
+                raise KeyError(f"{self.name}: {key!r} is not a parameter")
+            p[i] = value
+        return p
