@@ -1,0 +1,251 @@
+"""Simulation of the closed loop: sampled-data (digital controller) or continuous time.
+
+- ``mode="sampled"``: the controller runs every sampling period (1 kHz) with zero-order hold, sees
+  quantised/noisy/differenced measurements (or exact ones with ``ideal=True``); the plant is
+  integrated between samples by RK4 sub-steps.  One sample is a CasADi Function
+  (:func:`flexdesign.closedloop.sampled_loop`); ``mapaccum`` turns it into a loop over a chunk of
+  samples that is compiled to native code, so no Python runs per sample.  Chunks give progress
+  reports and early divergence detection.
+- ``mode="continuous"``: the continuous-time closed loop (controller evaluated continuously, ideal
+  sensors) integrated by CVODES with tight tolerances; the reference for the FMU cross-check.
+
+Integrator settings live here, never in the models.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .closedloop import SIGNALS, SampledLoop, closed_loop_system, sampled_loop
+from .compile import compile_function
+from .errors import ParameterError, SimulationDiverged
+from .params import ParameterSet
+from .sensors import quantise
+from .system import SymbolicSystem
+
+__all__ = ["SimulationResult", "simulate", "simulate_system", "BOUNDS"]
+
+#: Sane bounds; a signal beyond its bound (or NaN/inf) stops the run with SimulationDiverged.
+BOUNDS: dict[str, float] = {"theta": 1e3, "theta_dot": 1e4, "u": 1e6, "w0pp": 1e3, "s": 1e5}
+
+_CHUNK = 1000
+_compiled: dict[tuple, ca.Function] = {}
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Time series of one simulation run.
+
+    Attributes
+    ----------
+    t : ndarray
+        Sample times, s.
+    signals : dict of ndarray
+        The :data:`flexdesign.closedloop.SIGNALS` at each time (NaN for estimates a controller
+        does not have).
+    controller, mode : str
+        Controller variant and simulation mode.
+    wall_time_s : float
+        Wall time of the integration itself, s (compilation excluded).
+    compile_time_s : float
+        Time spent building/compiling the model, s.
+    """
+
+    t: np.ndarray
+    signals: dict[str, np.ndarray]
+    controller: str
+    mode: str
+    wall_time_s: float
+    compile_time_s: float
+    units: dict[str, str] = field(default_factory=lambda: {v.name: v.unit for v in SIGNALS})
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+
+def _check_bounds(t: np.ndarray, values: Mapping[str, np.ndarray]) -> None:
+    """Raise SimulationDiverged at the first non-finite or out-of-bound sample."""
+    first: tuple[int, str] | None = None
+    for name, bound in BOUNDS.items():
+        v = values[name]
+        bad = ~np.isfinite(v) | (np.abs(v) > bound)
+        if bad.any():
+            i = int(np.argmax(bad))
+            if first is None or i < first[0]:
+                first = (i, name)
+    if first is not None:
+        i, name = first
+        v = values[name][i]
+        rule = "is not finite" if not np.isfinite(v) else f"|{name}| > {BOUNDS[name]:g}"
+        raise SimulationDiverged(f"simulation diverged at t = {t[i]:.4f} s: {name} = {v:.4g} "
+                                 f"({rule})", time=float(t[i]), signal=name)
+
+
+def _chunk_function(loop: SampledLoop, chunk: int) -> ca.Function:
+    """Compiled loop over ``chunk`` samples: ``(Xp, t_k, noise_k) -> (Xp_all, signals)``.
+
+    The parameter vector rides along in the accumulated state (Xp = [X; p]) instead of being a
+    mapped input: broadcasting p to every sample would cost more than the model itself.
+    """
+    key = (loop.step.serialize(), chunk)
+    if key not in _compiled:
+        x = ca.SX.sym("X", loop.step.size1_in(0))
+        p = ca.SX.sym("p", loop.step.size1_in(3))
+        t_k, noise = ca.SX.sym("t_k"), ca.SX.sym("noise_k")
+        x_next, sig = loop.step(x, t_k, noise, p)
+        carry = ca.Function("carry", [ca.vertcat(x, p), t_k, noise],
+                            [ca.vertcat(x_next, p), sig])
+        _compiled[key] = compile_function(carry.mapaccum(f"chunk{chunk}", chunk))
+    return _compiled[key]
+
+
+def simulate(params: ParameterSet, *, controller: str = "adaptive", duration: float = 30.0,
+             mode: str = "sampled", ideal: bool | None = None, modes: int | None = None,
+             substeps: int | None = None, overrides: Mapping[str, float] | None = None,
+             progress: Callable[[float], None] | None = None) -> SimulationResult:
+    """Simulate the paper's experiment with one controller.
+
+    Parameters
+    ----------
+    params : ParameterSet
+        Parameter set.
+    controller : str
+        ``"adaptive"``, ``"no_friction_compensation"`` or ``"unfiltered"``.
+    duration : float
+        Simulated time, s.
+    mode : {"sampled", "continuous"}
+        Digital loop at the sampling rate, or continuous-time loop with ideal sensors.
+    ideal : bool, optional
+        Exact measurements in the sampled loop (default ``params.sensors.ideal``).
+    modes : int, optional
+        Number of assumed modes (default ``params.link.modes``).
+    substeps : int, optional
+        RK4 sub-steps per sample (sampled mode; default chosen from the fastest plant rate).
+    overrides : mapping, optional
+        Values of symbolic parameters by name (e.g. ``{"k_m": 0.5}``), without rebuilding.
+    progress : callable, optional
+        Called with the completed fraction (0..1) after each chunk.
+
+    Raises
+    ------
+    SimulationDiverged
+        NaN/inf or a signal beyond :data:`BOUNDS`; names the time and the signal.
+    """
+    if not (isinstance(duration, int | float) and np.isfinite(duration) and duration > 0):
+        raise ParameterError(f"duration: must be a finite number > 0, got {duration!r}")
+    if mode == "continuous":
+        return _simulate_continuous(params, controller=controller, duration=float(duration),
+                                    modes=modes, overrides=overrides)
+    if mode != "sampled":
+        raise ParameterError(f"mode: must be 'sampled' or 'continuous', got {mode!r}")
+    t0 = time.perf_counter()
+    loop = sampled_loop(params, controller=controller, modes=modes, ideal=ideal,
+                        substeps=substeps)
+    p = _parameter_vector(loop.parameters, overrides)
+    n = int(round(duration / loop.period))
+    chunk = min(_CHUNK, n)
+    fun = _chunk_function(loop, chunk)
+    compile_time = time.perf_counter() - t0
+    x = np.zeros(len(loop.states))
+    x[:loop.n_plant] = [v.value for v in loop.states[:loop.n_plant]]
+    x[loop.n_plant:loop.n_plant + loop.n_controller] = \
+        [v.value for v in loop.states[loop.n_plant:loop.n_plant + loop.n_controller]]
+    x[loop.n_plant + loop.n_controller] = float(quantise(x[0], params.sensors.encoder_resolution))
+    n_chunks = -(-n // chunk)
+    rng = np.random.default_rng(params.sensors.noise_seed)
+    noise = rng.normal(0.0, params.sensors.strain_noise_std, n_chunks * chunk)
+    if loop.ideal:
+        noise[:] = 0.0
+    t_all = np.arange(n_chunks * chunk) * loop.period
+    out = np.empty((len(SIGNALS), n_chunks * chunk))
+    names = [v.name for v in SIGNALS]
+    start = time.perf_counter()
+    for j in range(n_chunks):
+        sl = slice(j * chunk, (j + 1) * chunk)
+        xs, sig = fun(np.concatenate([x, p]), t_all[None, sl], noise[None, sl])
+        sig = np.asarray(sig)
+        out[:, sl] = sig
+        _check_bounds(t_all[sl], dict(zip(names, sig, strict=True)))
+        x = np.asarray(xs)[:len(loop.states), -1]
+        if not np.all(np.isfinite(x)):
+            bad = loop.states[int(np.argmax(~np.isfinite(x)))].name
+            raise SimulationDiverged(f"simulation diverged before t = {t_all[sl][-1]:.4f} s: "
+                                     f"state {bad} is not finite", time=float(t_all[sl][-1]),
+                                     signal=bad)
+        if progress is not None:
+            progress(min(1.0, (j + 1) * chunk / n))
+    wall = time.perf_counter() - start
+    signals = {name: out[i, :n].copy() for i, name in enumerate(names)}
+    return SimulationResult(t=t_all[:n].copy(), signals=signals, controller=controller,
+                            mode="sampled", wall_time_s=wall, compile_time_s=compile_time)
+
+
+def _parameter_vector(table, overrides: Mapping[str, float] | None) -> np.ndarray:
+    p = np.array([v.value for v in table], dtype=float)
+    names = [v.name for v in table]
+    for key, value in (overrides or {}).items():
+        if key not in names:
+            raise ParameterError(f"overrides: unknown parameter {key!r}")
+        var = table[names.index(key)]
+        if not var.admits(float(value)):
+            raise ParameterError(f"overrides.{key}: {value!r} is outside the admissible range")
+        p[names.index(key)] = float(value)
+    return p
+
+
+def simulate_system(system: SymbolicSystem, *, duration: float, dt_out: float,
+                    p: np.ndarray | None = None, x0: np.ndarray | None = None,
+                    u: np.ndarray | None = None, rtol: float = 1e-9,
+                    atol: float = 1e-11) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integrate a :class:`SymbolicSystem` with CVODES (constant inputs).
+
+    Returns
+    -------
+    t : ndarray (n,)
+        Output times 0, dt_out, ..., duration.
+    x : ndarray (n, nx)
+        States.
+    y : ndarray (n, ny)
+        Outputs.
+    """
+    n = int(round(duration / dt_out))
+    grid = np.arange(n + 1) * dt_out
+    p = system.p0 if p is None else np.asarray(p, dtype=float)
+    x0 = system.x0 if x0 is None else np.asarray(x0, dtype=float)
+    u = system.u0 if u is None else np.asarray(u, dtype=float)
+    dae = {"x": system.x, "p": ca.vertcat(system.u, system.p), "t": system.t, "ode": system.ode}
+    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 1_000_000,
+            "max_step_size": dt_out}
+    integ = ca.integrator("integ", "cvodes", dae, 0.0, grid[1:], opts)
+    sol = integ(x0=x0, p=np.concatenate([u, p]))
+    xs = np.hstack([x0[:, None], np.asarray(sol["xf"])])
+    out = system.function().map(n + 1)
+    _, ys = out(grid[None, :], xs, np.tile(u[:, None], (1, n + 1)) if u.size else
+                np.zeros((0, n + 1)), p)
+    return grid, xs.T, np.asarray(ys).T
+
+
+def _simulate_continuous(params: ParameterSet, *, controller: str, duration: float,
+                         modes: int | None, overrides: Mapping[str, float] | None
+                         ) -> SimulationResult:
+    t0 = time.perf_counter()
+    system = closed_loop_system(params, controller=controller, modes=modes)
+    p = _parameter_vector(system.parameters, overrides)
+    compile_time = time.perf_counter() - t0
+    start = time.perf_counter()
+    try:
+        t, _, y = simulate_system(system, duration=duration, dt_out=params.sensors.period, p=p)
+    except RuntimeError as exc:
+        raise SimulationDiverged(f"continuous simulation failed: {exc}", time=float("nan"),
+                                 signal="state") from None
+    wall = time.perf_counter() - start
+    names = [v.name for v in system.outputs]
+    signals = {name: y[:, i] for i, name in enumerate(names)}
+    _check_bounds(t, signals)
+    return SimulationResult(t=t, signals=signals, controller=controller, mode="continuous",
+                            wall_time_s=wall, compile_time_s=compile_time)
