@@ -1,0 +1,136 @@
+"""Reading and writing FMU archives without trusting what is inside them.
+
+An FMU is a zip file.  Member names are checked before anything is extracted (no absolute paths,
+no ``..``, no drive letters, no symbolic links), sizes are bounded, and files are written whole:
+to a temporary name in the target directory first, then renamed.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import tempfile
+import zipfile
+from pathlib import Path, PurePosixPath
+
+from fmu.errors import FmuInputError
+
+__all__ = [
+    "MAX_MEMBER_BYTES",
+    "MAX_TOTAL_BYTES",
+    "read_member",
+    "safe_extract",
+    "safe_member_name",
+    "write_atomic",
+]
+
+#: Largest single archive member accepted [bytes].
+MAX_MEMBER_BYTES = 256 * 1024 * 1024
+#: Largest total uncompressed size accepted [bytes].
+MAX_TOTAL_BYTES = 512 * 1024 * 1024
+
+
+def safe_member_name(name: str) -> PurePosixPath:
+    """Return the member name as a relative path, or raise if it could escape the target.
+
+    Raises
+    ------
+    FmuInputError
+        For absolute names, ``..`` components, drive letters or backslashes.
+    """
+    if not name or "\\" in name or "\x00" in name:
+        raise FmuInputError(f"unsafe archive member name {name!r}")
+    path = PurePosixPath(name)
+    if path.is_absolute() or ".." in path.parts or (path.parts and ":" in path.parts[0]):
+        raise FmuInputError(f"unsafe archive member name {name!r}")
+    return path
+
+
+def _check_archive(archive: zipfile.ZipFile) -> list[zipfile.ZipInfo]:
+    infos = archive.infolist()
+    total = 0
+    for info in infos:
+        safe_member_name(info.filename)
+        mode = info.external_attr >> 16
+        if stat.S_ISLNK(mode):
+            raise FmuInputError(f"archive member {info.filename!r} is a symbolic link")
+        if info.file_size > MAX_MEMBER_BYTES:
+            raise FmuInputError(f"archive member {info.filename!r} is too large")
+        total += info.file_size
+    if total > MAX_TOTAL_BYTES:
+        raise FmuInputError("archive is too large when extracted")
+    return infos
+
+
+def _open(path: Path) -> zipfile.ZipFile:
+    path = Path(path)
+    if not path.is_file():
+        raise FmuInputError(f"FMU file {str(path)!r} does not exist")
+    try:
+        return zipfile.ZipFile(path)
+    except zipfile.BadZipFile as exc:
+        raise FmuInputError(f"{str(path)!r} is not an FMU (not a zip archive)") from exc
+
+
+def read_member(path: Path, name: str) -> bytes:
+    """Read one member of an FMU archive.
+
+    Parameters
+    ----------
+    path : Path
+        FMU file.
+    name : str
+        Member name, e.g. ``"modelDescription.xml"``.
+
+    Raises
+    ------
+    FmuInputError
+        If the file is not a zip archive, is unsafe, or lacks the member.
+    """
+    with _open(path) as archive:
+        infos = {i.filename.removeprefix("./"): i for i in _check_archive(archive)}
+        info = infos.get(name)
+        if info is None:
+            raise FmuInputError(f"{str(path)!r} has no member {name!r}")
+        return archive.read(info)
+
+
+def safe_extract(path: Path, destination: Path) -> Path:
+    """Extract an FMU into ``destination`` after checking every member name.
+
+    Returns
+    -------
+    Path
+        ``destination`` (resolved).
+    """
+    destination = Path(destination).resolve()
+    destination.mkdir(parents=True, exist_ok=True)
+    with _open(path) as archive:
+        for info in _check_archive(archive):
+            rel = safe_member_name(info.filename)
+            target = (destination / rel).resolve()
+            if target != destination and destination not in target.parents:
+                raise FmuInputError(f"archive member {info.filename!r} escapes the target")
+            if info.is_dir():
+                target.mkdir(parents=True, exist_ok=True)
+                continue
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with archive.open(info) as src, open(target, "wb") as dst:
+                while chunk := src.read(1 << 20):
+                    dst.write(chunk)
+    return destination
+
+
+def write_atomic(path: Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` via a temporary file in the same directory and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

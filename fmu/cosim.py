@@ -1,0 +1,240 @@
+"""A small fixed-step master connecting Model Exchange FMUs through FMPy's FMI 3 API.
+
+The exported FMUs are Model Exchange FMUs (CasADi generates no Co-Simulation interface), so the
+master integrates them itself: a classical fourth-order Runge-Kutta scheme with a fixed step in
+which the coupling signals are exchanged at **every stage** (plant outputs -> controller inputs,
+controller outputs -> plant inputs).  This is the usual way to couple ME FMUs; it reproduces the
+monolithic closed loop up to the integration error of RK4, with no extra coupling delay.
+
+Signals are wired by name: a controller input takes the plant output of the same name and a
+plant input the controller output of the same name; every other input must be given by the
+``sources`` callable (reference trajectory, disturbance).  The plant outputs fed to the
+controller must not depend directly on the plant inputs the controller drives (checked from the
+``ModelStructure``), so there is no algebraic loop.
+
+:func:`cosimulate` is the project's set-up: plant and controller FMUs, the reference trajectory of
+:mod:`flexdesign.trajectory` and a disturbance torque (zero by default).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import tempfile
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fmu.archive import safe_extract
+from fmu.errors import FmuInputError, FmuSimulationError
+from fmu.instance import ModelExchangeInstance
+
+__all__ = ["CosimResult", "cosimulate", "run_master"]
+
+#: ``sources(t) -> {input name: values}``, vectorised over an array of times.
+Sources = Callable[[np.ndarray], Mapping[str, np.ndarray]]
+
+
+@dataclass(frozen=True)
+class CosimResult:
+    """Result of :func:`run_master`.
+
+    Attributes
+    ----------
+    time : ndarray
+        Communication points 0, h, ..., duration [s].
+    signals : dict of str to ndarray
+        Outputs of both FMUs and the source signals, by name (plant outputs first; a controller
+        output of the same name as a plant output is stored as ``"controller.<name>"``).
+    step : float
+        Fixed step h [s].
+    wall_time_s : float
+        Wall-clock time of the integration loop.
+    """
+
+    time: np.ndarray
+    signals: dict[str, np.ndarray]
+    step: float
+    wall_time_s: float
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+
+def run_master(plant_fmu: Path, controller_fmu: Path, *, sources: Sources, duration: float,
+               step: float, plant_start_values: Mapping[str, float] | None = None,
+               controller_start_values: Mapping[str, float] | None = None) -> CosimResult:
+    """Couple a plant and a controller Model Exchange FMU with a fixed-step RK4 master.
+
+    Parameters
+    ----------
+    plant_fmu, controller_fmu : Path
+        The two FMUs (extracted safely to a private temporary directory).
+    sources : callable
+        ``sources(t)`` returns, for an array of times, the values of every input not wired to
+        the other FMU.
+    duration : float
+        Simulated time [s]; must be a multiple of ``step``.
+    step : float
+        Fixed step h [s].
+    plant_start_values, controller_start_values : mapping, optional
+        Start values (parameters, states) by name.
+
+    Returns
+    -------
+    CosimResult
+
+    Raises
+    ------
+    FmuInputError
+        Bad step/duration, an input that is neither wired nor given by ``sources``, or an
+        algebraic loop between the two FMUs.
+    FmuSimulationError
+        When an FMI call fails (``.messages`` holds the FMUs' logs).
+    """
+    from fmpy.fmi1 import FMICallException
+
+    if not (math.isfinite(step) and step > 0 and math.isfinite(duration) and duration > 0):
+        raise FmuInputError("step and duration must be finite and > 0")
+    n = int(round(duration / step))
+    if abs(n * step - duration) > 1e-9 * max(1.0, duration):
+        raise FmuInputError(f"duration {duration} is not a multiple of step {step}")
+    log: list[str] = []
+    with tempfile.TemporaryDirectory(prefix="flexdesign_cosim_") as tmp:
+        plant_dir = safe_extract(Path(plant_fmu), Path(tmp) / "plant")
+        ctrl_dir = safe_extract(Path(controller_fmu), Path(tmp) / "controller")
+        instances: list[ModelExchangeInstance] = []
+        try:
+            plant = ModelExchangeInstance(plant_dir, "plant", plant_start_values, log)
+            instances.append(plant)
+            ctrl = ModelExchangeInstance(ctrl_dir, "controller", controller_start_values, log)
+            instances.append(ctrl)
+            return _integrate(plant, ctrl, sources, n, step, log)
+        except FMICallException as exc:
+            detail = f"; FMU log: {log[-1]}" if log else ""
+            raise FmuSimulationError(f"co-simulation failed: {exc}{detail}",
+                                     messages=log) from exc
+        finally:
+            for inst in reversed(instances):
+                inst.free()
+
+
+def _integrate(plant: ModelExchangeInstance, ctrl: ModelExchangeInstance, sources: Sources, n: int, h: float,
+               log: list[str]) -> CosimResult:
+    c_from_p = [name for name in ctrl.inputs if name in plant.outputs]
+    p_from_c = [name for name in plant.inputs if name in ctrl.outputs]
+    c_external = [name for name in ctrl.inputs if name not in c_from_p]
+    p_external = [name for name in plant.inputs if name not in p_from_c]
+    for name in c_from_p:
+        loop = plant.direct_dependencies(name) & set(p_from_c)
+        if loop:
+            raise FmuInputError(f"algebraic loop: plant output {name} depends directly on "
+                                f"{sorted(loop)}, which the controller drives")
+
+    # Sources on the half-step grid t_k and t_k + h/2 (all RK4 stage times).
+    half_grid = np.arange(2 * n + 1) * (h / 2)
+    src = {k: np.asarray(v, dtype=float).ravel() for k, v in sources(half_grid).items()}
+    missing = sorted(set(c_external + p_external) - set(src))
+    if missing:
+        raise FmuInputError(f"inputs {missing} are neither wired nor given by sources")
+
+    yp_names = list(plant.outputs)
+    yc_names = list(ctrl.outputs)
+    vr_yp, buf_yp = plant.references(yp_names), (ctypes.c_double * len(yp_names))()
+    vr_yc, buf_yc = ctrl.references(yc_names), (ctypes.c_double * len(yc_names))()
+    vr_uc = ctrl.references(c_from_p + c_external)
+    buf_uc = (ctypes.c_double * len(vr_uc))()
+    vr_up = plant.references(p_from_c + p_external)
+    buf_up = (ctypes.c_double * len(vr_up))()
+    idx_yp = [yp_names.index(name) for name in c_from_p]
+    idx_yc = [yc_names.index(name) for name in p_from_c]
+    n_cp, n_pc = len(c_from_p), len(p_from_c)
+
+    def stage(j: int, xp: np.ndarray, xc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t = j * (h / 2)
+        plant.set_time_and_states(t, xp)
+        plant.get(vr_yp, buf_yp)
+        for i, k in enumerate(idx_yp):
+            buf_uc[i] = buf_yp[k]
+        for i, name in enumerate(c_external):
+            buf_uc[n_cp + i] = src[name][j]
+        ctrl.set_time_and_states(t, xc)
+        if len(buf_uc):
+            ctrl.set(vr_uc, buf_uc)
+        ctrl.get(vr_yc, buf_yc)
+        for i, k in enumerate(idx_yc):
+            buf_up[i] = buf_yc[k]
+        for i, name in enumerate(p_external):
+            buf_up[n_pc + i] = src[name][j]
+        if len(buf_up):
+            plant.set(vr_up, buf_up)
+        return plant.derivatives(), ctrl.derivatives()
+
+    xp, xc = plant.states(), ctrl.states()
+    rec_p = np.empty((n + 1, len(yp_names)))
+    rec_c = np.empty((n + 1, len(yc_names)))
+    start = time.perf_counter()
+    for k in range(n + 1):
+        j = 2 * k
+        k1p, k1c = stage(j, xp, xc)
+        # The first stage evaluated both FMUs' outputs at (t_k, x_k): record them.
+        rec_p[k] = buf_yp[:]
+        rec_c[k] = buf_yc[:]
+        if k == n:
+            break
+        k2p, k2c = stage(j + 1, xp + (h / 2) * k1p, xc + (h / 2) * k1c)
+        k3p, k3c = stage(j + 1, xp + (h / 2) * k2p, xc + (h / 2) * k2c)
+        k4p, k4c = stage(j + 2, xp + h * k3p, xc + h * k3c)
+        xp = xp + (h / 6) * (k1p + 2 * k2p + 2 * k3p + k4p)
+        xc = xc + (h / 6) * (k1c + 2 * k2c + 2 * k3c + k4c)
+    wall = time.perf_counter() - start
+
+    signals: dict[str, np.ndarray] = {name: rec_p[:, i] for i, name in enumerate(yp_names)}
+    for i, name in enumerate(yc_names):
+        signals["controller." + name if name in signals else name] = rec_c[:, i]
+    for name, values in src.items():
+        signals.setdefault(name, values[::2].copy())
+    return CosimResult(time=np.arange(n + 1) * h, signals=signals, step=h, wall_time_s=wall)
+
+
+def cosimulate(plant_fmu: Path, controller_fmu: Path, params: Any, *, duration: float,
+               step: float = 1e-3, disturbance: Callable[[np.ndarray], np.ndarray] | None = None,
+               plant_start_values: Mapping[str, float] | None = None,
+               controller_start_values: Mapping[str, float] | None = None) -> CosimResult:
+    """Plant FMU + controller FMU + the paper's reference trajectory (51).
+
+    Parameters
+    ----------
+    plant_fmu, controller_fmu : Path
+        FMUs exported with ``export_kind("plant", ...)`` and ``export_kind("controller", ...)``.
+    params
+        Parameter set; supplies the trajectory (:func:`flexdesign.trajectory.reference`).
+    duration : float
+        Simulated time [s].
+    step : float
+        Fixed RK4 step [s].
+    disturbance : callable, optional
+        ``tau_d(t)`` [V], vectorised over an array of times; zero when omitted.
+    plant_start_values, controller_start_values : mapping, optional
+        Start values by name, e.g. a changed gain.
+
+    Returns
+    -------
+    CosimResult
+        Signals include ``theta``, ``u``, ``e``, the references and ``tau_d``.
+    """
+    from flexdesign.trajectory import reference
+
+    def sources(t: np.ndarray) -> dict[str, np.ndarray]:
+        theta_d, theta_d_dot, theta_d_ddot = reference(params.trajectory, t)
+        tau_d = np.zeros_like(t) if disturbance is None else np.asarray(disturbance(t), float)
+        return {"theta_d": theta_d, "theta_d_dot": theta_d_dot, "theta_d_ddot": theta_d_ddot,
+                "tau_d": tau_d}
+
+    return run_master(plant_fmu, controller_fmu, sources=sources, duration=duration, step=step,
+                      plant_start_values=plant_start_values,
+                      controller_start_values=controller_start_values)

@@ -1,0 +1,56 @@
+"""Exceptions raised by the :mod:`fmu` package.
+
+Every error subclasses a builtin so that callers can catch it generically.  Errors caused by what
+the caller passed in (an unknown FMU kind, an unknown variable name, a bad tolerance) subclass
+:class:`flexdesign.errors.ParameterError`, itself a :class:`ValueError`, so that the command line
+maps them to exit status 2.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from flexdesign.errors import ParameterError
+
+__all__ = [
+    "FmuExportError",
+    "FmuInputError",
+    "FmuSimulationError",
+    "FmuValidationError",
+]
+
+
+class FmuInputError(ParameterError):
+    """An argument given to an :mod:`fmu` function is invalid (names the argument and the rule)."""
+
+
+class FmuExportError(RuntimeError):
+    """Generating, patching, compiling or packing an FMU failed."""
+
+
+class FmuValidationError(RuntimeError):
+    """An FMU failed validation.
+
+    Attributes
+    ----------
+    problems : list of str
+        One readable sentence per problem found.
+    """
+
+    def __init__(self, message: str, *, problems: Sequence[str]) -> None:
+        super().__init__(message)
+        self.problems = list(problems)
+
+
+class FmuSimulationError(RuntimeError):
+    """Running an FMU through FMPy failed (an FMI call returned an error status).
+
+    Attributes
+    ----------
+    messages : list of str
+        Log messages the FMU sent through its ``logMessage`` callback before failing.
+    """
+
+    def __init__(self, message: str, *, messages: Sequence[str] = ()) -> None:
+        super().__init__(message)
+        self.messages = list(messages)

@@ -1,0 +1,431 @@
+"""Validation of exported FMUs: model description, FMPy simulation, agreement with the model.
+
+* :func:`validate_fmu_file` -- ``fmpy.validation.validate_fmu`` plus a safety check of the archive;
+  returns a list of readable problems (empty when valid), never raises for an invalid FMU.
+* :func:`simulate_fmu_file` -- run an FMU with FMPy (CVode or fixed-step Euler) after extracting it
+  safely; FMI errors become :class:`~fmu.errors.FmuSimulationError` carrying the FMU's log.
+* :func:`compare_with_simulation` -- simulate the FMU and the in-process CasADi model
+  (:func:`flexdesign.simulate.simulate_system`) from the same parameters and compare the outputs.
+* :func:`validate_against_simulation` -- what ``flexdesign validate-fmu FILE`` runs.
+
+Tolerances
+----------
+Each checked output ``y`` passes when ``max|y_fmu - y_ref| <= atol + rtol * max|y_ref|``.
+:data:`DEFAULT_TOLERANCES`: the hub angle ``theta`` (and the tracking error ``e``) within
+``1e-4`` rad; the voltage ``u`` and the five estimates within ``1e-3`` of their peak magnitude.
+Both runs use tight tolerances (FMPy CVode ``rtol = 1e-8``, CasADi CVODES ``rtol = 1e-9``); the
+deviations measured on the paper's 30 s scenario are far below these bounds (see ``README``).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexdesign.system import SymbolicSystem
+from fmu.archive import read_member, safe_extract
+from fmu.errors import FmuInputError, FmuSimulationError
+
+__all__ = [
+    "DEFAULT_TOLERANCES",
+    "FmuSimulation",
+    "ComparisonReport",
+    "Tolerance",
+    "compare_with_simulation",
+    "model_name_of",
+    "simulate_fmu_file",
+    "validate_against_simulation",
+    "validate_fmu_file",
+]
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """Allowed max abs deviation ``atol + rtol * max|reference signal|``."""
+
+    atol: float = 0.0
+    rtol: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("atol", "rtol"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise FmuInputError(f"tolerance {name}: {value!r} must be finite and >= 0")
+        if self.atol == 0 and self.rtol == 0:
+            raise FmuInputError("tolerance: atol and rtol cannot both be zero")
+
+    def allowed(self, reference: np.ndarray) -> float:
+        """Allowed deviation for the given reference signal."""
+        peak = float(np.max(np.abs(reference))) if reference.size else 0.0
+        return self.atol + self.rtol * peak
+
+    def __str__(self) -> str:
+        parts = [f"{self.atol:g}"] if self.atol else []
+        if self.rtol:
+            parts.append(f"{self.rtol:g}*peak")
+        return " + ".join(parts)
+
+
+#: Default tolerances of :func:`validate_against_simulation` (outputs absent from an FMU are
+#: skipped, so the same table serves the closed loop, the plant and the controller).
+DEFAULT_TOLERANCES: Mapping[str, Tolerance] = {
+    "theta": Tolerance(atol=1e-4),
+    "e": Tolerance(atol=1e-4),
+    "u": Tolerance(rtol=1e-3),
+    "J_h_hat": Tolerance(rtol=1e-3),
+    "EI_hat": Tolerance(rtol=1e-3),
+    "F_C_hat": Tolerance(rtol=1e-3),
+    "F_SC_hat": Tolerance(rtol=1e-3),
+    "F_V_hat": Tolerance(rtol=1e-3),
+}
+
+
+def validate_fmu_file(path: Path) -> list[str]:
+    """Validate an FMU's model description with FMPy.
+
+    Parameters
+    ----------
+    path : Path
+        FMU file.
+
+    Returns
+    -------
+    list of str
+        Problems found (empty when the FMU is valid); an unreadable or unsafe archive is reported
+        as a problem too.
+    """
+    import fmpy.validation
+
+    try:
+        read_member(Path(path), "modelDescription.xml")
+    except FmuInputError as exc:
+        return [str(exc)]
+    return list(fmpy.validation.validate_fmu(str(path)))
+
+
+def model_name_of(path: Path) -> str:
+    """``modelName`` attribute of an FMU's model description."""
+    root = ET.fromstring(read_member(Path(path), "modelDescription.xml"))
+    return root.get("modelName", "")
+
+
+@dataclass(frozen=True)
+class FmuSimulation:
+    """Result of :func:`simulate_fmu_file`.
+
+    Attributes
+    ----------
+    time : ndarray
+        Output times [s].
+    signals : dict of str to ndarray
+        Recorded variables by name.
+    log : list of str
+        Messages the FMU logged.
+    wall_time_s : float
+        Wall-clock time of the FMPy simulation (extraction excluded).
+    """
+
+    time: np.ndarray
+    signals: dict[str, np.ndarray]
+    log: list[str] = field(default_factory=list)
+    wall_time_s: float = float("nan")
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+
+def _text(value: Any) -> str:
+    return value.decode("utf-8", "replace") if isinstance(value, bytes) else str(value)
+
+
+def _log_collector(messages: list[str]) -> Any:
+    """FMPy logger callback appending ``[category] message`` to ``messages``."""
+    def logger(*args: Any) -> None:
+        category = args[-2] if len(args) >= 2 else b""
+        messages.append(f"[{_text(category)}] {_text(args[-1])}")
+    return logger
+
+
+def simulate_fmu_file(path: Path, *, duration: float, output_interval: float,
+                      start_values: Mapping[str, float] | None = None, solver: str = "CVode",
+                      step_size: float | None = None, relative_tolerance: float = 1e-8,
+                      outputs: Sequence[str] | None = None) -> FmuSimulation:
+    """Simulate an FMU with FMPy.
+
+    Parameters
+    ----------
+    path : Path
+        FMU file (extracted to a private temporary directory after checking member names).
+    duration : float
+        Stop time [s] (start time 0).
+    output_interval : float
+        Output sampling interval [s].
+    start_values : mapping, optional
+        Start values by variable name (parameters, inputs, states).
+    solver : {"CVode", "Euler"}
+        FMPy solver: variable-step CVode (BDF) or fixed-step forward Euler.
+    step_size : float, optional
+        Euler step [s] (default ``output_interval``); ignored by CVode.
+    relative_tolerance : float
+        CVode relative tolerance (FMPy uses ``rtol * nominal`` as absolute tolerance).
+    outputs : sequence of str, optional
+        Variables to record (default: all outputs).
+
+    Returns
+    -------
+    FmuSimulation
+
+    Raises
+    ------
+    FmuInputError
+        Unknown solver, unknown start-value name, bad duration or intervals.
+    FmuSimulationError
+        When an FMI call fails (e.g. a rejected start value); ``.messages`` holds the FMU's log.
+    """
+    import fmpy
+
+    if solver not in ("CVode", "Euler"):
+        raise FmuInputError(f"solver: {solver!r} is not one of 'CVode', 'Euler'")
+    for name, value in (("duration", duration), ("output_interval", output_interval)):
+        if not (math.isfinite(value) and value > 0):
+            raise FmuInputError(f"{name}: {value!r} must be finite and > 0")
+    if output_interval > duration:
+        raise FmuInputError("output_interval: must not exceed duration")
+    messages: list[str] = []
+    with tempfile.TemporaryDirectory(prefix="flexdesign_fmu_run_") as tmp:
+        unzipdir = safe_extract(Path(path), Path(tmp))
+        md = fmpy.read_model_description(str(unzipdir), validate=False)
+        names = {v.name for v in md.modelVariables}
+        unknown = sorted(set(start_values or {}) - names) + sorted(set(outputs or ()) - names)
+        if unknown:
+            raise FmuInputError(f"{Path(path).name}: no variables named {unknown}")
+        start = time.perf_counter()
+        try:
+            result = fmpy.simulate_fmu(
+                str(unzipdir), start_time=0.0, stop_time=duration, solver=solver,
+                step_size=(step_size or output_interval) if solver == "Euler" else None,
+                relative_tolerance=relative_tolerance, output_interval=output_interval,
+                start_values=dict(start_values or {}), output=list(outputs) if outputs else None,
+                logger=_log_collector(messages), record_events=False)
+        except Exception as exc:  # FMPy raises plain Exception / FMICallException
+            detail = f"; FMU log: {messages[-1]}" if messages else ""
+            raise FmuSimulationError(f"{Path(path).name}: simulation failed: {exc}{detail}",
+                                     messages=messages) from exc
+        wall = time.perf_counter() - start
+    signals = {n: np.asarray(result[n], dtype=float) for n in result.dtype.names if n != "time"}
+    return FmuSimulation(np.asarray(result["time"], dtype=float), signals, messages, wall)
+
+
+@dataclass(frozen=True)
+class ComparisonReport:
+    """Outcome of :func:`compare_with_simulation`.
+
+    Attributes
+    ----------
+    fmu_path : Path
+        FMU compared.
+    model_name : str
+        Its ``modelName``.
+    duration : float
+        Simulated time [s].
+    problems : tuple of str
+        Validation problems, simulation failures and tolerance violations; empty when passed.
+    deviations : dict of str to float
+        Max abs deviation FMU - in-process per output.
+    allowed : dict of str to float
+        Allowed deviation of each checked output.
+    tolerances : dict of str to str
+        The tolerance rule of each checked output (readable).
+    fmu_wall_time_s, reference_wall_time_s : float
+        Wall-clock time of the FMPy run and of the in-process run.
+    """
+
+    fmu_path: Path
+    model_name: str
+    duration: float
+    problems: tuple[str, ...]
+    deviations: dict[str, float]
+    allowed: dict[str, float]
+    tolerances: dict[str, str]
+    fmu_wall_time_s: float = float("nan")
+    reference_wall_time_s: float = float("nan")
+
+    @property
+    def passed(self) -> bool:
+        """True when there is no problem."""
+        return not self.problems
+
+    def summary(self) -> str:
+        """Multi-line human-readable summary (what ``flexdesign validate-fmu`` prints)."""
+        lines = [f"FMU {self.fmu_path} (model {self.model_name}), {self.duration:g} s scenario: "
+                 + ("PASSED" if self.passed else "FAILED")]
+        if self.deviations:
+            lines.append(f"  {'signal':<12} {'max |FMU - model|':>18} {'allowed':>12}  rule")
+            for name, dev in self.deviations.items():
+                if name in self.allowed:
+                    mark = "ok" if dev <= self.allowed[name] else "EXCEEDED"
+                    lines.append(f"  {name:<12} {dev:18.3e} {self.allowed[name]:12.3e}  "
+                                 f"{self.tolerances[name]} {mark}")
+                else:
+                    lines.append(f"  {name:<12} {dev:18.3e} {'-':>12}  (not checked)")
+        if math.isfinite(self.fmu_wall_time_s):
+            lines.append(f"  wall time: FMU (FMPy CVode) {self.fmu_wall_time_s:.3f} s, in-process "
+                         f"{self.reference_wall_time_s:.3f} s")
+        for problem in self.problems:
+            lines.append(f"  problem: {problem}")
+        return "\n".join(lines)
+
+
+def _resolve_tolerances(tolerances: Mapping[str, Tolerance | float]) -> dict[str, Tolerance]:
+    out = {}
+    for name, tol in tolerances.items():
+        if isinstance(tol, Tolerance):
+            out[name] = tol
+        elif isinstance(tol, int | float) and not isinstance(tol, bool):
+            out[name] = Tolerance(atol=float(tol))
+        else:
+            raise FmuInputError(f"tolerances.{name}: expected a float or Tolerance, got {tol!r}")
+    return out
+
+
+def compare_with_simulation(fmu_path: Path, system: SymbolicSystem, *, duration: float,
+                            tolerances: Mapping[str, Tolerance | float],
+                            output_interval: float = 0.01,
+                            parameters: Mapping[str, float] | None = None,
+                            skip_missing: bool = False) -> ComparisonReport:
+    """Compare an FMU with the in-process simulation of the system it was exported from.
+
+    Both runs start from the system's start values and use the parameter vector
+    ``system.parameter_vector(parameters)``; the FMU receives it as FMPy start values, which also
+    exercises the tunable parameters.
+
+    Parameters
+    ----------
+    fmu_path : Path
+        The FMU.
+    system : SymbolicSystem
+        The reference model.
+    duration : float
+        Scenario length [s].
+    tolerances : mapping
+        Output name -> :class:`Tolerance` (or a float, read as ``atol``).
+    output_interval : float
+        Comparison grid [s].
+    parameters : mapping, optional
+        Parameter overrides by name (applied to both runs).
+    skip_missing : bool
+        Skip tolerance entries for outputs the system does not have (instead of raising).
+
+    Returns
+    -------
+    ComparisonReport
+
+    Raises
+    ------
+    FmuInputError
+        A tolerance or parameter names an unknown variable.
+    """
+    from flexdesign.simulate import simulate_system
+
+    fmu_path = Path(fmu_path)
+    tols = _resolve_tolerances(tolerances)
+    output_names = [v.name for v in system.outputs]
+    unknown = sorted(set(tols) - set(output_names))
+    if unknown and not skip_missing:
+        raise FmuInputError(f"tolerances: {system.name} has no outputs {unknown}")
+    tols = {k: v for k, v in tols.items() if k in output_names}
+    try:
+        p = system.parameter_vector(parameters)
+    except KeyError as exc:
+        raise FmuInputError(f"parameters: {exc.args[0]}") from None
+
+    problems = validate_fmu_file(fmu_path)
+    model_name = model_name_of(fmu_path) if not problems else "?"
+    deviations: dict[str, float] = {}
+    allowed: dict[str, float] = {}
+    fmu_wall = float("nan")
+
+    start = time.perf_counter()
+    t_ref, _, y_ref = simulate_system(system, duration=duration, dt_out=output_interval, p=p)
+    ref_wall = time.perf_counter() - start
+
+    if not problems:
+        start_values = {v.name: float(val) for v, val in zip(system.parameters, p, strict=True)}
+        try:
+            run = simulate_fmu_file(fmu_path, duration=duration, output_interval=output_interval,
+                                    start_values=start_values, outputs=output_names)
+            fmu_wall = run.wall_time_s
+        except FmuSimulationError as exc:
+            problems.append(str(exc))
+            run = None
+        if run is not None:
+            for i, name in enumerate(output_names):
+                y_fmu = np.interp(t_ref, run.time, run[name])
+                deviations[name] = float(np.max(np.abs(y_fmu - y_ref[:, i])))
+                if name in tols:
+                    allowed[name] = tols[name].allowed(y_ref[:, i])
+                    if not deviations[name] <= allowed[name]:
+                        problems.append(
+                            f"{name}: max abs deviation {deviations[name]:.3e} exceeds "
+                            f"{allowed[name]:.3e} ({tols[name]})")
+            if run.time[-1] < duration - 0.5 * output_interval:
+                problems.append(f"FMU run stopped at t = {run.time[-1]:g} s")
+    return ComparisonReport(fmu_path=fmu_path, model_name=model_name, duration=float(duration),
+                            problems=tuple(problems), deviations=deviations, allowed=allowed,
+                            tolerances={k: str(v) for k, v in tols.items()},
+                            fmu_wall_time_s=fmu_wall, reference_wall_time_s=ref_wall)
+
+
+def validate_against_simulation(fmu_path: Path, params: Any, *,
+                                duration: float = 30.0) -> ComparisonReport:
+    """``flexdesign validate-fmu FILE [--config FILE]``: validate and compare with the model.
+
+    The system is chosen by the FMU's ``modelName`` (``closed_loop``, ``plant`` or
+    ``controller``, as written by :func:`fmu.export.export_kind`) and built from ``params``.
+
+    Parameters
+    ----------
+    fmu_path : Path
+        FMU file.
+    params
+        Parameter set (:func:`flexdesign.params.load_params`).
+    duration : float
+        Scenario length [s] (the paper's scenario: 30 s).
+
+    Returns
+    -------
+    ComparisonReport
+        Print ``report.summary()``; exit 1 when ``not report.passed``.
+
+    Raises
+    ------
+    FmuInputError
+        If the file is missing, not an FMU, or its model is not one of the project's kinds.
+    """
+    from flexdesign import closedloop
+    from fmu.export import KINDS
+
+    fmu_path = Path(fmu_path)
+    if not (math.isfinite(duration) and duration > 0):
+        raise FmuInputError(f"duration: {duration!r} must be finite and > 0")
+    problems = validate_fmu_file(fmu_path)
+    if problems and not fmu_path.is_file():
+        raise FmuInputError(problems[0])
+    builders = {kind.replace("-", "_"): builder for kind, builder in KINDS.items()}
+    try:
+        name = model_name_of(fmu_path)
+    except (FmuInputError, ET.ParseError) as exc:
+        raise FmuInputError(f"{fmu_path}: cannot read modelDescription.xml ({exc})") from None
+    if name not in builders:
+        raise FmuInputError(f"{fmu_path}: model {name!r} is not one of {sorted(builders)}")
+    system = getattr(closedloop, builders[name])(params)
+    return compare_with_simulation(fmu_path, system, duration=duration,
+                                   tolerances=DEFAULT_TOLERANCES, skip_missing=True)
