@@ -87,10 +87,11 @@ def _check_bounds(t: np.ndarray, values: Mapping[str, np.ndarray]) -> None:
 
 
 def _chunk_function(loop: SampledLoop, chunk: int) -> ca.Function:
-    """Compiled loop over ``chunk`` samples: ``(Xp, t_k, noise_k) -> (Xp_all, signals)``.
+    """Compiled loop over ``chunk`` samples: ``(Xp, t_k, noise_k) -> (Xp_last, signals)``.
 
     The parameter vector rides along in the accumulated state (Xp = [X; p]) instead of being a
-    mapped input: broadcasting p to every sample would cost more than the model itself.
+    mapped input: broadcasting p to every sample would cost more than the model itself.  Only the
+    last state is returned.
     """
     key = (loop.step.serialize(), chunk)
     if key not in _compiled:
@@ -100,8 +101,32 @@ def _chunk_function(loop: SampledLoop, chunk: int) -> ca.Function:
         x_next, sig = loop.step(x, t_k, noise, p)
         carry = ca.Function("carry", [ca.vertcat(x, p), t_k, noise],
                             [ca.vertcat(x_next, p), sig])
-        _compiled[key] = compile_function(carry.mapaccum(f"chunk{chunk}", chunk))
+        acc = carry.mapaccum(f"acc{chunk}", chunk)
+        xp0 = ca.MX.sym("Xp", acc.size1_in(0))
+        t_row, n_row = ca.MX.sym("t_k", 1, chunk), ca.MX.sym("noise_k", 1, chunk)
+        xs, sigs = acc(xp0, t_row, n_row)
+        wrapped = ca.Function(f"chunk{chunk}", [xp0, t_row, n_row], [xs[:, -1], sigs])
+        _compiled[key] = compile_function(wrapped)
     return _compiled[key]
+
+
+class _Runner:
+    """Zero-copy evaluation of a chunk function on numpy buffers (casadi FunctionBuffer)."""
+
+    def __init__(self, fun: ca.Function, n_xp: int, n_sig: int, chunk: int) -> None:
+        self.xp = np.zeros(n_xp)
+        self.t = np.zeros(chunk)
+        self.noise = np.zeros(chunk)
+        self.xp_next = np.zeros(n_xp)
+        self.sig = np.zeros((chunk, n_sig))  # C order (chunk, n_sig) == CasADi's (n_sig, chunk)
+        self._buf, self._trigger = fun.buffer()
+        for i, a in enumerate((self.xp, self.t, self.noise)):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate((self.xp_next, self.sig)):
+            self._buf.set_res(i, memoryview(a))
+
+    def __call__(self) -> None:
+        self._trigger()
 
 
 def simulate(params: ParameterSet, *, controller: str = "adaptive", duration: float = 30.0,
@@ -162,25 +187,28 @@ def simulate(params: ParameterSet, *, controller: str = "adaptive", duration: fl
     if loop.ideal:
         noise[:] = 0.0
     t_all = np.arange(n_chunks * chunk) * loop.period
-    out = np.empty((len(SIGNALS), n_chunks * chunk))
+    out = np.empty((n_chunks * chunk, len(SIGNALS)))
     names = [v.name for v in SIGNALS]
+    run = _Runner(fun, x.size + p.size, len(SIGNALS), chunk)
+    run.xp[:] = np.concatenate([x, p])
     start = time.perf_counter()
     for j in range(n_chunks):
         sl = slice(j * chunk, (j + 1) * chunk)
-        xs, sig = fun(np.concatenate([x, p]), t_all[None, sl], noise[None, sl])
-        sig = np.asarray(sig)
-        out[:, sl] = sig
-        _check_bounds(t_all[sl], dict(zip(names, sig, strict=True)))
-        x = np.asarray(xs)[:len(loop.states), -1]
-        if not np.all(np.isfinite(x)):
-            bad = loop.states[int(np.argmax(~np.isfinite(x)))].name
+        run.t[:] = t_all[sl]
+        run.noise[:] = noise[sl]
+        run()
+        out[sl] = run.sig
+        _check_bounds(t_all[sl], dict(zip(names, run.sig.T, strict=True)))
+        if not np.all(np.isfinite(run.xp_next)):
+            bad = loop.states[int(np.argmax(~np.isfinite(run.xp_next)))].name
             raise SimulationDiverged(f"simulation diverged before t = {t_all[sl][-1]:.4f} s: "
                                      f"state {bad} is not finite", time=float(t_all[sl][-1]),
                                      signal=bad)
+        run.xp[:] = run.xp_next
         if progress is not None:
             progress(min(1.0, (j + 1) * chunk / n))
     wall = time.perf_counter() - start
-    signals = {name: out[i, :n].copy() for i, name in enumerate(names)}
+    signals = {name: out[:n, i].copy() for i, name in enumerate(names)}
     return SimulationResult(t=t_all[:n].copy(), signals=signals, controller=controller,
                             mode="sampled", wall_time_s=wall, compile_time_s=compile_time)
 

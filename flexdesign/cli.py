@@ -1,0 +1,256 @@
+"""The ``flexdesign`` command line: one library call per subcommand.
+
+Exit codes: 0 success; 1 checked and failed (a stability check or an FMU validation that found
+problems); 2 bad input (message on stderr, no traceback).  The other packages are imported lazily,
+inside each subcommand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class _BadInput(Exception):
+    """Raised inside subcommands for invalid user input (mapped to exit code 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse exits 2 on usage errors; keep that, no trace
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def _params(config: str | None):
+    from .params import load_params
+
+    return load_params(config)
+
+
+class _Progress:
+    """One-line progress display on stderr (only when stderr is a terminal, else sparse lines)."""
+
+    def __init__(self) -> None:
+        self._tty = sys.stderr.isatty()
+        self._last: tuple[str, int] = ("", -1)
+
+    def __call__(self, label: str, fraction: float) -> None:
+        pct = int(100 * fraction)
+        if self._tty:
+            bar = "#" * (pct // 5)
+            sys.stderr.write(f"\r  {label:<26} [{bar:<20}] {pct:3d}%")
+            if fraction >= 1.0:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+        elif (label, pct // 25) != self._last:
+            self._last = (label, pct // 25)
+            sys.stderr.write(f"  {label}: {pct}%\n")
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .experiment import run_experiment, write_outputs
+
+    params = _params(args.config)
+    if not args.duration > 0:
+        raise _BadInput(f"--duration: must be > 0, got {args.duration:g}")
+    print(f"reproducing Erfanian & Kabganian (2009): {args.duration:g} s, "
+          f"{params.link.modes} modes, sensors {'ideal' if params.sensors.ideal else 'realistic'}, "
+          f"regressor velocity '{params.controller.regressor_velocity}'")
+    result = run_experiment(params, duration=args.duration, progress=_Progress())
+    paths = write_outputs(result, Path(args.out))
+    print(_comparison_table(result.metrics))
+    print(f"wall time {result.metrics['wall_time_s']:.2f} s; wrote " + ", ".join(str(p) for p in paths))
+    return EXIT_OK
+
+
+def _comparison_table(metrics: dict) -> str:
+    rows = [("controller", "dwell |e| max", "dwell |e| end", "move |e| max", "u rms", "u >50Hz rms",
+             "dwell |w''0|")]
+    for name, m in metrics["controllers"].items():
+        rows.append((name, f"{max(m['dwell_error_max_rad'], default=float('nan')):.4f} rad",
+                     f"{max(m['dwell_error_final_rad'], default=float('nan')):.4f} rad",
+                     f"{max(m['move_error_max_rad']):.4f} rad", f"{m['control_rms_V']:.3f} V",
+                     f"{m['control_hf_rms_V']:.3f} V",
+                     "-" if m["curvature_dwell_max"] is None else f"{m['curvature_dwell_max']:.4f} 1/m"))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _cmd_modes(args: argparse.Namespace) -> int:
+    from .frequencies import natural_frequencies
+
+    params = _params(args.config)
+    if args.modes is not None and not 1 <= args.modes <= 12:
+        raise _BadInput(f"--modes: must be between 1 and 12, got {args.modes}")
+    nf = natural_frequencies(params, modes=args.modes)
+    if args.json:
+        print(json.dumps(nf.as_dict(), indent=2))
+        return EXIT_OK
+    print(f"link length {nf.length_m:.4f} m, tip-mass ratio M_p/(rho l) = {nf.tip_mass_ratio:.4f}, "
+          f"hub-inertia ratio J_h/(rho l^3) = {nf.hub_inertia_ratio:.4f}")
+    print(f"{'mode':>4}  {'clamped exact':>14}  {'clamped N-mode':>14}  {'free exact':>12}  "
+          f"{'free N-mode':>12}   [Hz]")
+    for i in range(nf.modes):
+        print(f"{i + 1:>4}  {nf.clamped_exact[i]:14.4f}  {nf.clamped_model[i]:14.4f}  "
+              f"{nf.free_exact[i]:12.4f}  {nf.free_model[i]:12.4f}")
+    return EXIT_OK
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from derivation.report import run_checks, write_report
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    results = run_checks()
+    paths = write_report(out, results=results)
+    for r in results:
+        eqs = ", ".join(f"({e})" for e in r.equations)
+        print(f"  {r.status:<22} {r.id:<34} {eqs}")
+    print(f"{len(results)} checks in {time.perf_counter() - start:.1f} s; wrote "
+          + ", ".join(str(p) for p in paths))
+    return EXIT_OK
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from analysis.report import write_analysis
+
+    params = _params(args.config)
+    path = write_analysis(params, Path(args.out), progress=lambda msg: print(f"  {msg}",
+                                                                               file=sys.stderr))
+    print(f"wrote {path} and plots in {Path(args.out)}")
+    return EXIT_OK
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from analysis.check import check_stability
+
+    params = _params(args.config)
+    result = check_stability(params, min_phase_margin_deg=args.min_phase_margin,
+                             min_gain_margin_db=args.min_gain_margin)
+    print(result.summary())
+    return EXIT_OK if result.passed else EXIT_FAILED
+
+
+def _cmd_export_fmu(args: argparse.Namespace) -> int:
+    from fmu.export import export_kind
+
+    params = _params(args.config)
+    out = Path(args.out) if args.out else Path("results") / f"{args.kind}.fmu"
+    if out.suffix != ".fmu":
+        raise _BadInput(f"--out: must end in .fmu, got {out}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    path = export_kind(args.kind, params, out)
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _cmd_validate_fmu(args: argparse.Namespace) -> int:
+    from fmu.validate import validate_against_simulation
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise _BadInput(f"FILE: no such file {path}")
+    params = _params(args.config)
+    if not args.duration > 0:
+        raise _BadInput(f"--duration: must be > 0, got {args.duration:g}")
+    report = validate_against_simulation(path, params, duration=args.duration)
+    print(report.summary())
+    return EXIT_OK if report.passed else EXIT_FAILED
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    fmt = argparse.RawDescriptionHelpFormatter
+    parser = _Parser(prog="flexdesign", formatter_class=fmt,
+                     description="Design, verify and export controllers for a flexible-link arm "
+                                 "with joint friction (Erfanian & Kabganian 2009).",
+                     epilog="example:\n  flexdesign reproduce --out results/")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def add(name: str, func: Callable[[argparse.Namespace], int], help_: str, example: str,
+            config: bool = True) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help_, description=help_, formatter_class=fmt,
+                           epilog=f"example:\n  {example}")
+        if config:
+            p.add_argument("--config", metavar="FILE",
+                           help="TOML file overriding preset keys (default: preset erfanian2009)")
+        p.set_defaults(func=func)
+        return p
+
+    p = add("reproduce", _cmd_reproduce,
+            "simulate the paper's experiment for the adaptive controller and both baselines",
+            "flexdesign reproduce --out results/ --duration 30")
+    p.add_argument("--out", default="results", metavar="DIR", help="output folder (default results/)")
+    p.add_argument("--duration", type=float, default=30.0, metavar="S",
+                   help="simulated time in seconds (default 30)")
+
+    p = add("modes", _cmd_modes, "natural frequencies (exact and N-mode) for clamped and free hub",
+            "flexdesign modes --modes 5 --json")
+    p.add_argument("--modes", type=int, default=None, metavar="N",
+                   help="number of modes (default: the configured N)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    p = add("verify", _cmd_verify, "machine-check the paper's derivation and stability proof",
+            "flexdesign verify --out results/", config=False)
+    p.add_argument("--out", default="results", metavar="DIR", help="output folder (default results/)")
+
+    p = add("analyze", _cmd_analyze, "linear analysis: margins, poles, filter, noise, spillover, "
+            "gain maps", "flexdesign analyze --out results/")
+    p.add_argument("--out", default="results", metavar="DIR", help="output folder (default results/)")
+
+    p = add("check", _cmd_check, "stability check of a gain set (exit 1 when it fails)",
+            "flexdesign check --config my_gains.toml --min-phase-margin 30")
+    p.add_argument("--min-phase-margin", type=float, default=30.0, metavar="DEG",
+                   help="required phase margin in degrees (default 30)")
+    p.add_argument("--min-gain-margin", type=float, default=6.0, metavar="DB",
+                   help="required gain margin in dB (default 6)")
+
+    p = add("export-fmu", _cmd_export_fmu, "export an FMI 3.0 FMU",
+            "flexdesign export-fmu --kind closed-loop --out results/closed-loop.fmu")
+    p.add_argument("--kind", required=True, choices=("closed-loop", "plant", "controller"))
+    p.add_argument("--out", metavar="FILE.fmu", help="output file (default results/KIND.fmu)")
+
+    p = add("validate-fmu", _cmd_validate_fmu,
+            "validate an FMU and compare it with the in-process simulation (exit 1 on deviation)",
+            "flexdesign validate-fmu results/closed-loop.fmu")
+    p.add_argument("file", metavar="FILE", help="FMU file")
+    p.add_argument("--duration", type=float, default=30.0, metavar="S",
+                   help="simulated time in seconds (default 30)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit code."""
+    from .errors import ParameterError, SimulationDiverged
+
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ParameterError, _BadInput) as exc:
+        print(f"flexdesign {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        print(f"flexdesign {args.command}: error: {exc.strerror or exc}: "
+              f"{exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except SimulationDiverged as exc:
+        print(f"flexdesign {args.command}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print(f"flexdesign {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

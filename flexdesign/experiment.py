@@ -1,0 +1,148 @@
+"""The paper's experiment in simulation: three controllers, metrics, output files.
+
+:func:`run_experiment` simulates the adaptive controller and both baselines on the same plant, the
+same trajectory and the same sensor noise; :func:`controller_metrics` reduces one run to the figures
+of ``metrics.json``; :func:`write_outputs` writes ``figure3.png``, ``comparison.png``,
+``timeseries.csv`` and ``metrics.json`` (each file written whole: temporary name, then rename).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .closedloop import SIGNALS
+from .controller import CONTROLLERS, ESTIMATES
+from .files import write_atomic
+from .params import ParameterSet
+from .simulate import SimulationResult, simulate
+from .trajectory import segments
+
+__all__ = [
+    "ExperimentResult",
+    "run_experiment",
+    "controller_metrics",
+    "high_frequency_rms",
+    "write_outputs",
+]
+
+
+@dataclass(frozen=True)
+class ExperimentResult:
+    """Runs of every controller plus the metrics."""
+
+    params: ParameterSet
+    duration_s: float
+    runs: dict[str, SimulationResult]
+    metrics: dict[str, object]
+
+
+def high_frequency_rms(signal: np.ndarray, *, sample_rate: float, cutoff_hz: float) -> float:
+    """RMS of the part of ``signal`` above ``cutoff_hz`` (ideal high-pass via the FFT, Parseval)."""
+    x = np.asarray(signal, dtype=float)
+    spec = np.fft.rfft(x)
+    freqs = np.fft.rfftfreq(x.size, d=1.0 / sample_rate)
+    spec[freqs <= cutoff_hz] = 0.0
+    return float(np.sqrt(np.mean(np.fft.irfft(spec, n=x.size) ** 2)))
+
+
+def _intervals_max(t: np.ndarray, v: np.ndarray, intervals) -> list[float]:
+    return [float(np.max(np.abs(v[(t >= a) & (t < b)]))) for a, b in intervals
+            if np.any((t >= a) & (t < b))]
+
+
+def controller_metrics(run: SimulationResult, params: ParameterSet) -> dict[str, object]:
+    """Figures of one controller run (see the ``reproduce`` command's documentation)."""
+    t, e, u = run.t, run["e"], run["u"]
+    seg = segments(params.trajectory, float(t[-1]) + params.sensors.period)
+    final = {}
+    for name in ESTIMATES:
+        v = float(run[f"{name}_hat"][-1])
+        final[name] = None if math.isnan(v) else v
+    dwell_final = []
+    for a, b in seg.dwells:
+        idx = np.flatnonzero((t >= a) & (t < b))
+        if idx.size:
+            dwell_final.append(float(abs(e[idx[-1]])))
+    return {
+        "dwell_error_max_rad": _intervals_max(t, e, seg.dwells),
+        "dwell_error_final_rad": dwell_final,
+        "move_error_max_rad": _intervals_max(t, e, seg.moves),
+        "final_estimates": final,
+        "control_rms_V": float(np.sqrt(np.mean(u**2))),
+        "control_hf_rms_V": high_frequency_rms(u, sample_rate=params.sensors.sample_rate,
+                                               cutoff_hz=50.0),
+        "curvature_dwell_max": max(_intervals_max(t, run["w0pp"], seg.dwells), default=None),
+        "simulation_wall_time_s": run.wall_time_s,
+    }
+
+
+def run_experiment(params: ParameterSet, *, duration: float = 30.0,
+                   controllers: tuple[str, ...] = CONTROLLERS,
+                   progress: Callable[[str, float], None] | None = None) -> ExperimentResult:
+    """Simulate the experiment (sampled-data loop, zero initial estimates) for each controller.
+
+    Parameters
+    ----------
+    progress : callable, optional
+        ``progress(controller, fraction)`` after each simulated chunk.
+    """
+    start = time.perf_counter()
+    runs: dict[str, SimulationResult] = {}
+    for name in controllers:
+        cb = (lambda f, n=name: progress(n, f)) if progress else None
+        runs[name] = simulate(params, controller=name, duration=duration, progress=cb)
+    metrics: dict[str, object] = {
+        "duration_s": float(duration),
+        "sample_rate_hz": params.sensors.sample_rate,
+        "modes": params.link.modes,
+        "ideal_sensors": params.sensors.ideal,
+        "regressor_velocity": params.controller.regressor_velocity,
+        "controllers": {name: controller_metrics(run, params) for name, run in runs.items()},
+    }
+    metrics["wall_time_s"] = time.perf_counter() - start
+    return ExperimentResult(params=params, duration_s=float(duration), runs=runs, metrics=metrics)
+
+
+def _timeseries_csv(result: ExperimentResult) -> bytes:
+    runs = result.runs
+    first = next(iter(runs.values()))
+    units = {v.name: v.unit for v in SIGNALS}
+    per_run = [v.name for v in SIGNALS if v.name != "theta_d"]
+    header = ["t [s]", f"theta_d [{units['theta_d']}]"]
+    columns = [first.t, first["theta_d"]]
+    for name, run in runs.items():
+        for sig in per_run:
+            if np.all(np.isnan(run[sig])):
+                continue
+            header.append(f"{name}.{sig} [{units[sig]}]")
+            columns.append(run[sig])
+    buf = io.StringIO()
+    np.savetxt(buf, np.column_stack(columns), fmt="%.9g", delimiter=",", header=",".join(header),
+               comments="")
+    return buf.getvalue().encode()
+
+
+def write_outputs(result: ExperimentResult, out_dir: Path) -> list[Path]:
+    """Write figure3.png, comparison.png, timeseries.csv and metrics.json into ``out_dir``."""
+    from .plots import comparison_plot, figure3_plot, save_figure
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    if "adaptive" in result.runs:
+        paths.append(save_figure(figure3_plot(result.runs["adaptive"], result.params),
+                                 out_dir / "figure3.png"))
+    paths.append(save_figure(comparison_plot(result.runs), out_dir / "comparison.png"))
+    csv_path = out_dir / "timeseries.csv"
+    write_atomic(csv_path, _timeseries_csv(result))
+    json_path = out_dir / "metrics.json"
+    write_atomic(json_path, (json.dumps(result.metrics, indent=2, allow_nan=False) + "\n").encode())
+    return paths + [csv_path, json_path]

@@ -1,0 +1,92 @@
+"""Plots of simulation results (matplotlib, Agg backend): the paper's Figure 3 and a comparison.
+
+Computing and plotting are separate: these functions take results and return figures;
+:func:`save_figure` writes a figure whole (temporary name, then rename).
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Mapping
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from .files import write_atomic  # noqa: E402
+from .params import ParameterSet  # noqa: E402
+from .simulate import SimulationResult  # noqa: E402
+
+__all__ = ["figure3_plot", "comparison_plot", "save_figure"]
+
+_LABELS = {"adaptive": "adaptive (filtered, friction comp.)",
+           "no_friction_compensation": "no friction compensation",
+           "unfiltered": "adaptive, unfiltered"}
+
+
+def figure3_plot(run: SimulationResult, params: ParameterSet) -> Figure:
+    """The six panels of the paper's Figure 3 for one run."""
+    fig, axes = plt.subplots(3, 2, figsize=(12, 10), sharex=True, layout="constrained")
+    t = run.t
+    a = axes.ravel()
+    a[0].plot(t, run["theta_d"], "k--", lw=1, label=r"$\theta_d$")
+    a[0].plot(t, run["theta"], lw=1, label=r"$\theta$")
+    a[0].set_ylabel("angle [rad]")
+    a[0].legend(loc="upper right")
+    a[0].set_title("(a) trajectory tracking")
+    a[1].plot(t, run["e"], lw=1)
+    a[1].set_ylabel("e [rad]")
+    a[1].set_title("(b) tracking error")
+    a[2].plot(t, run["u"], lw=0.6)
+    a[2].set_ylabel("u [V]")
+    a[2].set_title("(c) control signal")
+    a[3].plot(t, run["w0pp"], lw=0.6)
+    a[3].set_ylabel(r"$w''(0)$ [1/m]")
+    a[3].set_title("(d) bending curvature at the root")
+    for name, style in (("F_C", "-"), ("F_SC", "--"), ("F_V", ":")):
+        a[4].plot(t, run[f"{name}_hat"], style, lw=1.2, label=rf"$\hat F_{{{name[2:]}}}$")
+        a[4].axhline(getattr(params.plant, name), color="gray", ls=style, lw=0.6)
+    a[4].set_ylabel(r"estimate [V], [V$\cdot$s/rad]")
+    a[4].legend(loc="lower right")
+    a[4].set_title("(e) friction estimates (gray: true)")
+    a[5].plot(t, run["J_h_hat"], lw=1.2, label=r"$\hat J_h$ [V$\cdot$s$^2$/rad]")
+    a[5].plot(t, run["EI_hat"], "--", lw=1.2, label=r"$\hat{EI}$ [V$\cdot$m]")
+    a[5].axhline(params.plant.J_h, color="gray", lw=0.6)
+    a[5].axhline(params.plant.EI, color="gray", ls="--", lw=0.6)
+    a[5].set_ylabel("estimate")
+    a[5].legend(loc="lower right")
+    a[5].set_title("(f) dynamic-parameter estimates (gray: true)")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    for ax in a:
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{_LABELS.get(run.controller, run.controller)} - {run.mode} simulation")
+    return fig
+
+
+def comparison_plot(runs: Mapping[str, SimulationResult]) -> Figure:
+    """Tracking error and control signal of several controllers."""
+    fig, (ax_e, ax_u) = plt.subplots(2, 1, figsize=(12, 8), sharex=True, layout="constrained")
+    for name, run in runs.items():
+        ax_e.plot(run.t, run["e"], lw=1, label=_LABELS.get(name, name))
+        ax_u.plot(run.t, run["u"], lw=0.5, alpha=0.8, label=_LABELS.get(name, name))
+    ax_e.set_ylabel("tracking error e [rad]")
+    ax_u.set_ylabel("control signal u [V]")
+    ax_u.set_xlabel("t [s]")
+    ax_e.legend(loc="upper right")
+    for ax in (ax_e, ax_u):
+        ax.grid(alpha=0.3)
+    fig.suptitle("controllers compared on the same plant, trajectory and sensor noise")
+    return fig
+
+
+def save_figure(fig: Figure, path: Path, *, dpi: int = 110) -> Path:
+    """Save ``fig`` as PNG whole (render to memory, then atomic write) and close it."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    write_atomic(Path(path), buf.getvalue())
+    return Path(path)
