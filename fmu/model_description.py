@@ -9,6 +9,8 @@ description CasADi wrote; nothing is written per variable by hand:
   convention; they are removed (their value references simply stay unused);
 * every unit in use is declared in ``UnitDefinitions`` (with SI base-unit exponents when the unit
   string is a product of known SI units);
+* start values are rewritten in round-trip precision (CasADi prints 6 significant digits while
+  the binary holds the exact values), states get ``initial="exact"``;
 * the derivative variables get a description, the independent variable a unit and description;
 * ``ModelStructure/InitialUnknown`` is rebuilt as the set FMI 3.0 prescribes (outputs, state
   derivatives and any variable with ``initial`` = ``calculated``/``approx``), without a
@@ -214,10 +216,12 @@ def repair_model_description(xml: bytes, *, system: SymbolicSystem, time_name: s
             if var.description:
                 element.set("description", var.description)
             if name in states:
-                if element.get("initial") != "exact" or element.get("start") is None:
-                    element.set("initial", "exact")
-                    element.set("start", _fmt(var.value))
-            elif element.get("causality") in ("parameter", "input"):
+                element.set("initial", "exact")
+            if name in states or element.get("causality") in ("parameter", "input"):
+                # CasADi prints start values with 6 significant digits; the binary holds them
+                # exactly.  Write them back in round-trip precision.
+                element.set("start", _fmt(var.value))
+            if element.get("causality") in ("parameter", "input"):
                 if var.min is not None:
                     element.set("min", _fmt(var.min))
                 if var.max is not None:

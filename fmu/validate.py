@@ -12,7 +12,8 @@ Tolerances
 ----------
 Each checked output ``y`` passes when ``max|y_fmu - y_ref| <= atol + rtol * max|y_ref|``.
 :data:`DEFAULT_TOLERANCES`: the hub angle ``theta`` (and the tracking error ``e``) within
-``1e-4`` rad; the voltage ``u`` and the five estimates within ``1e-3`` of their peak magnitude.
+``1e-4`` rad; the voltage ``u`` and the five estimates within ``1e-3`` of their peak magnitude
+(plus a tiny absolute floor so that an identically zero signal can pass).
 Both runs use tight tolerances (FMPy CVode ``rtol = 1e-8``, CasADi CVODES ``rtol = 1e-9``); the
 deviations measured on the paper's 30 s scenario are far below these bounds (see ``README``).
 """
@@ -36,6 +37,7 @@ from fmu.errors import FmuInputError, FmuSimulationError
 
 __all__ = [
     "DEFAULT_TOLERANCES",
+    "ESTIMATE_NAMES",
     "FmuSimulation",
     "ComparisonReport",
     "Tolerance",
@@ -74,17 +76,20 @@ class Tolerance:
         return " + ".join(parts)
 
 
+#: The five adaptive estimates reported by the closed loop.
+ESTIMATE_NAMES: tuple[str, ...] = ("J_h_hat", "EI_hat", "F_C_hat", "F_SC_hat", "F_V_hat")
+
 #: Default tolerances of :func:`validate_against_simulation` (outputs absent from an FMU are
 #: skipped, so the same table serves the closed loop, the plant and the controller).
 DEFAULT_TOLERANCES: Mapping[str, Tolerance] = {
     "theta": Tolerance(atol=1e-4),
     "e": Tolerance(atol=1e-4),
-    "u": Tolerance(rtol=1e-3),
-    "J_h_hat": Tolerance(rtol=1e-3),
-    "EI_hat": Tolerance(rtol=1e-3),
-    "F_C_hat": Tolerance(rtol=1e-3),
-    "F_SC_hat": Tolerance(rtol=1e-3),
-    "F_V_hat": Tolerance(rtol=1e-3),
+    "u": Tolerance(atol=1e-6, rtol=1e-3),
+    "J_h_hat": Tolerance(atol=1e-9, rtol=1e-3),
+    "EI_hat": Tolerance(atol=1e-9, rtol=1e-3),
+    "F_C_hat": Tolerance(atol=1e-9, rtol=1e-3),
+    "F_SC_hat": Tolerance(atol=1e-9, rtol=1e-3),
+    "F_V_hat": Tolerance(atol=1e-9, rtol=1e-3),
 }
 
 
@@ -173,7 +178,8 @@ def simulate_fmu_file(path: Path, *, duration: float, output_interval: float,
     solver : {"CVode", "Euler"}
         FMPy solver: variable-step CVode (BDF) or fixed-step forward Euler.
     step_size : float, optional
-        Euler step [s] (default ``output_interval``); ignored by CVode.
+        Euler step [s] (default ``output_interval``; ``output_interval`` must be a multiple of
+        it); ignored by CVode.
     relative_tolerance : float
         CVode relative tolerance (FMPy uses ``rtol * nominal`` as absolute tolerance).
     outputs : sequence of str, optional
@@ -207,12 +213,25 @@ def simulate_fmu_file(path: Path, *, duration: float, output_interval: float,
         unknown = sorted(set(start_values or {}) - names) + sorted(set(outputs or ()) - names)
         if unknown:
             raise FmuInputError(f"{Path(path).name}: no variables named {unknown}")
+        # FMPy's Model Exchange loop takes one solver step per output interval, so a fixed
+        # Euler step is obtained by sampling at the step and thinning the result afterwards.
+        stride = 1
+        fmpy_interval = output_interval
+        if solver == "Euler":
+            euler_step = output_interval if step_size is None else step_size
+            stride = int(round(output_interval / euler_step))
+            if not (euler_step > 0 and stride >= 1
+                    and math.isclose(stride * euler_step, output_interval, rel_tol=1e-9)):
+                raise FmuInputError(
+                    f"step_size: output_interval {output_interval} must be a multiple of the "
+                    f"Euler step {euler_step}")
+            fmpy_interval = euler_step
         start = time.perf_counter()
         try:
             result = fmpy.simulate_fmu(
                 str(unzipdir), start_time=0.0, stop_time=duration, solver=solver,
-                step_size=(step_size or output_interval) if solver == "Euler" else None,
-                relative_tolerance=relative_tolerance, output_interval=output_interval,
+                step_size=fmpy_interval if solver == "Euler" else None,
+                relative_tolerance=relative_tolerance, output_interval=fmpy_interval,
                 start_values=dict(start_values or {}), output=list(outputs) if outputs else None,
                 logger=_log_collector(messages), record_events=False)
         except Exception as exc:  # FMPy raises plain Exception / FMICallException
@@ -220,6 +239,7 @@ def simulate_fmu_file(path: Path, *, duration: float, output_interval: float,
             raise FmuSimulationError(f"{Path(path).name}: simulation failed: {exc}{detail}",
                                      messages=messages) from exc
         wall = time.perf_counter() - start
+    result = result[::stride]
     signals = {n: np.asarray(result[n], dtype=float) for n in result.dtype.names if n != "time"}
     return FmuSimulation(np.asarray(result["time"], dtype=float), signals, messages, wall)
 
@@ -300,6 +320,7 @@ def compare_with_simulation(fmu_path: Path, system: SymbolicSystem, *, duration:
                             tolerances: Mapping[str, Tolerance | float],
                             output_interval: float = 0.01,
                             parameters: Mapping[str, float] | None = None,
+                            inputs: Mapping[str, float] | None = None,
                             skip_missing: bool = False) -> ComparisonReport:
     """Compare an FMU with the in-process simulation of the system it was exported from.
 
@@ -321,6 +342,8 @@ def compare_with_simulation(fmu_path: Path, system: SymbolicSystem, *, duration:
         Comparison grid [s].
     parameters : mapping, optional
         Parameter overrides by name (applied to both runs).
+    inputs : mapping, optional
+        Constant input values by name (default: the inputs' start values), applied to both runs.
     skip_missing : bool
         Skip tolerance entries for outputs the system does not have (instead of raising).
 
@@ -346,6 +369,13 @@ def compare_with_simulation(fmu_path: Path, system: SymbolicSystem, *, duration:
         p = system.parameter_vector(parameters)
     except KeyError as exc:
         raise FmuInputError(f"parameters: {exc.args[0]}") from None
+    input_names = [v.name for v in system.inputs]
+    unknown_inputs = sorted(set(inputs or {}) - set(input_names))
+    if unknown_inputs:
+        raise FmuInputError(f"inputs: {system.name} has no inputs {unknown_inputs}")
+    u = system.u0.copy()
+    for name, value in (inputs or {}).items():
+        u[input_names.index(name)] = float(value)
 
     problems = validate_fmu_file(fmu_path)
     model_name = model_name_of(fmu_path) if not problems else "?"
@@ -354,11 +384,13 @@ def compare_with_simulation(fmu_path: Path, system: SymbolicSystem, *, duration:
     fmu_wall = float("nan")
 
     start = time.perf_counter()
-    t_ref, _, y_ref = simulate_system(system, duration=duration, dt_out=output_interval, p=p)
+    t_ref, _, y_ref = simulate_system(system, duration=duration, dt_out=output_interval, p=p,
+                                      u=u)
     ref_wall = time.perf_counter() - start
 
     if not problems:
         start_values = {v.name: float(val) for v, val in zip(system.parameters, p, strict=True)}
+        start_values.update({v.name: float(val) for v, val in zip(system.inputs, u, strict=True)})
         try:
             run = simulate_fmu_file(fmu_path, duration=duration, output_interval=output_interval,
                                     start_values=start_values, outputs=output_names)
