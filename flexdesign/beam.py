@@ -32,7 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
+from scipy.optimize import brentq, fsolve
 
 from .errors import CalibrationError
 
@@ -276,7 +276,7 @@ def calibrate(f1_hz: float, f2_hz: float, *, stiffness_per_mass: float, EI: floa
     The frequency ratio f2/f1 = (lam_2/lam_1)^2 depends on mu (and eta) only and increases
     monotonically from 6.27 (mu = 0) without bound, so for J_p = 0 mu follows from a scalar root
     search and l from f1.  With J_p > 0, eta = J_p/(rho l^3) depends on l and the two equations are
-    solved by fixed-point iteration on l.
+    solved together (``scipy.optimize.fsolve`` from the J_p = 0 solution).
     """
     if not f2_hz > f1_hz > 0:
         raise CalibrationError(f"calibrate: need f_2 > f_1 > 0, got {f1_hz:g}, {f2_hz:g} Hz")
@@ -287,28 +287,29 @@ def calibrate(f1_hz: float, f2_hz: float, *, stiffness_per_mass: float, EI: floa
         lam = eigenvalues(2, mu=float(np.exp(log_mu)), eta=eta)
         return (lam[1] / lam[0]) ** 2 - target
 
-    length = 0.0
+    lo, hi = np.log(1e-6), np.log(1e6)
+    if ratio_gap(lo, 0.0) > 0 or ratio_gap(hi, 0.0) < 0:
+        raise CalibrationError(
+            f"calibrate: frequency ratio f_2/f_1 = {target:.4g} is not reachable with a tip mass "
+            f"(range {ratio_gap(lo, 0.0) + target:.4g} .. {ratio_gap(hi, 0.0) + target:.4g})")
+    mu = float(np.exp(brentq(ratio_gap, lo, hi, args=(0.0,), xtol=1e-14)))
+    lam1 = eigenvalues(1, mu=mu)[0]
+    length = lam1 * (stiffness_per_mass / (2 * np.pi * f1_hz) ** 2) ** 0.25
     eta = 0.0
-    for _ in range(60):
-        lo, hi = np.log(1e-6), np.log(1e6)
-        if ratio_gap(lo, eta) > 0 or ratio_gap(hi, eta) < 0:
-            raise CalibrationError(
-                f"calibrate: frequency ratio f_2/f_1 = {target:.4g} is not reachable with a tip "
-                f"mass (range {ratio_gap(lo, eta) + target:.4g} .. {ratio_gap(hi, eta) + target:.4g})"
-            )
-        mu = float(np.exp(brentq(ratio_gap, lo, hi, args=(eta,), xtol=1e-14)))
-        lam1 = eigenvalues(1, mu=mu, eta=eta)[0]
-        new_length = lam1 * (stiffness_per_mass / (2 * np.pi * f1_hz) ** 2) ** 0.25
-        converged = abs(new_length - length) < 1e-13 * new_length
-        length = new_length
-        new_eta = J_p / (rho * length**3)
-        if converged and abs(new_eta - eta) <= 1e-13 * max(new_eta, 1e-300):
-            break
-        eta = new_eta
-        if J_p == 0.0 and converged:
-            break
-    else:
-        raise CalibrationError("calibrate: fixed-point iteration on the link length did not converge")
+    if J_p > 0:
+        # eta = J_p / (rho l^3) couples the two equations: solve them together from the J_p = 0 point
+
+        def residual(z: np.ndarray) -> np.ndarray:
+            m, ln = np.exp(z)
+            f = _clamped_freqs_hz(ln, m, J_p / (rho * ln**3), stiffness_per_mass)
+            return np.log(f / np.array([f1_hz, f2_hz]))
+
+        z, info, ok, msg = fsolve(residual, np.log([mu, length]), xtol=1e-13, full_output=True)
+        if ok != 1 or np.max(np.abs(residual(z))) > 1e-10:
+            raise CalibrationError(f"calibrate: no link length/tip mass reproduces {f1_hz:g} and "
+                                   f"{f2_hz:g} Hz with J_p = {J_p:g} ({msg})")
+        mu, length = (float(v) for v in np.exp(z))
+        eta = J_p / (rho * length**3)
     freqs = _clamped_freqs_hz(length, mu, eta, stiffness_per_mass)
     return Calibration(length=float(length), mu=mu, rho=float(rho), tip_mass=float(mu * rho * length),
                        frequencies_hz=(float(freqs[0]), float(freqs[1])))

@@ -16,8 +16,10 @@ breaks away as soon as the required holding torque exceeds F_S.
 LuGre model
 -----------
 Canudas de Wit et al. (1995): bristle state z with dz/dt = v - sigma_0 |v| z / g(v),
-g(v) = F_C + F_SC exp(-(v/v_s)^2), F = sigma_0 z + sigma_1 dz/dt + F_V v.  At rest under a constant
-torque below F_S the bristles deflect by F/sigma_0 and the hub stays (presliding).
+g(v) = F_C + F_SC exp(-(v/v_s)^2), F = sigma_0 z + sigma_1 dz/dt + F_V v.  Under a constant torque
+below F_C the bristles deflect by about F/sigma_0 (presliding) and the hub then only drifts slowly,
+a known property of the LuGre model (Dupont et al., 2002); the static model is the one that holds a
+hub exactly at rest.
 """
 
 from __future__ import annotations

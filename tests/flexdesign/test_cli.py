@@ -1,0 +1,66 @@
+"""The flexdesign command line end to end."""
+
+import csv
+import json
+import subprocess
+import sys
+
+from flexdesign.cli import main
+
+
+def test_reproduce_end_to_end_short(tmp_path, capsys):
+    out = tmp_path / "res"
+    assert main(["reproduce", "--out", str(out), "--duration", "3"]) == 0
+    text = capsys.readouterr().out
+    assert "adaptive" in text and "no_friction_compensation" in text and "unfiltered" in text
+    for name in ("figure3.png", "comparison.png", "timeseries.csv", "metrics.json"):
+        assert (out / name).stat().st_size > 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["duration_s"] == 3.0 and metrics["sample_rate_hz"] == 1000.0
+    assert metrics["modes"] == 3 and metrics["wall_time_s"] > 0
+    assert set(metrics["controllers"]) == {"adaptive", "no_friction_compensation", "unfiltered"}
+    for m in metrics["controllers"].values():
+        for key in ("dwell_error_max_rad", "move_error_max_rad", "final_estimates", "control_rms_V",
+                    "control_hf_rms_V", "curvature_dwell_max"):
+            assert key in m
+        assert set(m["final_estimates"]) == {"J_h", "EI", "F_C", "F_SC", "F_V"}
+    with open(out / "timeseries.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][0] == "t [s]" and "adaptive.u [V]" in rows[0]
+    assert len(rows) == 3001
+    assert not list(out.glob(".*tmp"))  # no half-written leftovers
+
+
+def test_modes_json(capsys):
+    assert main(["modes", "--modes", "4", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert abs(data["clamped_hub"]["exact_hz"][0] - 2.5) < 1e-9
+    assert abs(data["clamped_hub"]["exact_hz"][1] - 36.2) < 1e-9
+    assert len(data["free_hub"]["model_hz"]) == 4
+
+
+def test_bad_config_exits_2_without_traceback(tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[controller]\nk_m = -1\n")
+    proc = subprocess.run([sys.executable, "-m", "flexdesign.cli", "reproduce", "--config", str(cfg),
+                           "--out", str(tmp_path)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "controller.k_m: must be > 0" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_bad_arguments_exit_2(tmp_path, capsys):
+    assert main(["reproduce", "--duration", "-3", "--out", str(tmp_path)]) == 2
+    assert "--duration" in capsys.readouterr().err
+    assert main(["modes", "--modes", "0"]) == 2
+    assert main(["modes", "--config", str(tmp_path / "none.toml")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+
+
+def test_every_subcommand_has_help_with_an_example(capsys):
+    for cmd in ("reproduce", "modes", "verify", "analyze", "check", "export-fmu", "validate-fmu"):
+        try:
+            main([cmd, "--help"])
+        except SystemExit as exc:
+            assert exc.code == 0
+        assert "example:" in capsys.readouterr().out

@@ -1,0 +1,104 @@
+"""Closed-loop simulation: bounded estimates, cross-checks between modes, divergence errors."""
+
+import numpy as np
+import pytest
+
+from flexdesign.errors import ParameterError, SimulationDiverged
+from flexdesign.experiment import controller_metrics, high_frequency_rms
+from flexdesign.params import load_preset
+from flexdesign.simulate import simulate
+from flexdesign.trajectory import reference, segments
+
+
+@pytest.fixture(scope="module")
+def paper_run():
+    params = load_preset()
+    return params, simulate(params, controller="adaptive", duration=30.0)
+
+
+def test_estimates_stay_bounded_over_the_30_s_run(paper_run):
+    params, run = paper_run
+    for name in ("J_h", "EI", "F_C", "F_SC", "F_V"):
+        est = run[f"{name}_hat"]
+        assert np.all(np.isfinite(est))
+        true = getattr(params.plant, name)
+        assert np.max(np.abs(est)) < 5 * true + 2.0, name
+        # no growth trend: the last third stays within the range already reached
+        first, last = est[: 20000], est[20000:]
+        assert np.max(np.abs(last)) <= 1.25 * np.max(np.abs(first)) + 0.5, name
+    assert np.max(np.abs(run["e"])) < 1.0
+    assert run.t.size == 30000
+    np.testing.assert_allclose(run.t[1] - run.t[0], 1e-3)
+
+
+def test_friction_estimate_moves_toward_the_true_coulomb_level(paper_run):
+    params, run = paper_run
+    assert abs(run["F_C_hat"][-1] - params.plant.F_C) < 0.5 * params.plant.F_C
+
+
+def test_same_seed_same_noise_same_result():
+    params = load_preset()
+    a = simulate(params, duration=1.0)
+    b = simulate(params, duration=1.0)
+    np.testing.assert_array_equal(a["u"], b["u"])
+    c = simulate(params.with_overrides({"sensors": {"noise_seed": 7}}), duration=1.0)
+    assert not np.array_equal(a["u"], c["u"])
+
+
+def test_sampled_ideal_loop_approaches_continuous_loop_at_high_rate():
+    params = load_preset().with_overrides({"sensors": {"sample_rate": 20000.0}})
+    cont = simulate(params, duration=1.0, mode="continuous")
+    fast = simulate(params, duration=1.0, ideal=True)
+    # continuous output every 1/20 kHz as well; compare theta on the common grid
+    np.testing.assert_allclose(fast["theta"][::20], cont["theta"][:-1][::20], atol=2e-3)
+
+
+def test_divergence_names_time_and_signal():
+    params = load_preset()
+    with pytest.raises(SimulationDiverged, match=r"diverged at t = [0-9.]+ s: (theta|theta_dot|u|s|w0pp)") as info:
+        simulate(params, duration=2.0, ideal=True, overrides={"k_D": 1e5})
+    assert info.value.time < 2.0
+    assert info.value.signal in ("theta", "theta_dot", "u", "s", "w0pp")
+
+
+def test_bad_simulation_options():
+    params = load_preset()
+    with pytest.raises(ParameterError, match="duration: must be a finite number > 0"):
+        simulate(params, duration=-1)
+    with pytest.raises(ParameterError, match="mode: must be 'sampled' or 'continuous'"):
+        simulate(params, duration=1, mode="fast")
+    with pytest.raises(ParameterError, match="controller: 'pid' is not one of"):
+        simulate(params, controller="pid", duration=1)
+    with pytest.raises(ParameterError, match="overrides.k_m: .* outside the admissible range"):
+        simulate(params, duration=1, overrides={"k_m": -1.0})
+    with pytest.raises(ParameterError, match="overrides: unknown parameter 'km'"):
+        simulate(params, duration=1, overrides={"km": 1.0})
+
+
+def test_trajectory_derivatives_are_consistent():
+    traj = load_preset().trajectory
+    t = np.linspace(0, 12, 120001)
+    th, thd, thdd = reference(traj, t)
+    dt = t[1] - t[0]
+    np.testing.assert_allclose(np.gradient(th, dt)[1:-1], thd[1:-1], atol=2e-3)
+    np.testing.assert_allclose(np.gradient(thd, dt)[1:-1], thdd[1:-1], atol=3e-2)
+    assert th.max() == pytest.approx(traj.R)
+    seg = segments(traj, 12.0)
+    assert len(seg.moves) == 4 and len(seg.dwells) == 4
+    assert seg.dwells[0] == (2.0, 3.0)
+
+
+def test_high_frequency_rms_of_known_signals():
+    fs = 1000.0
+    t = np.arange(10000) / fs
+    x = 2.0 * np.sin(2 * np.pi * 5 * t) + 0.5 * np.sin(2 * np.pi * 200 * t)
+    assert high_frequency_rms(x, sample_rate=fs, cutoff_hz=50.0) == pytest.approx(0.5 / np.sqrt(2), rel=1e-6)
+
+
+def test_metrics_for_a_short_run():
+    params = load_preset()
+    run = simulate(params, controller="no_friction_compensation", duration=6.0)
+    m = controller_metrics(run, params)
+    assert len(m["dwell_error_max_rad"]) == 2 and len(m["move_error_max_rad"]) == 2
+    assert m["final_estimates"]["F_C"] is None and m["final_estimates"]["J_h"] is not None
+    assert m["control_hf_rms_V"] < m["control_rms_V"]
