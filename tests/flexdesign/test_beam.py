@@ -31,9 +31,9 @@ def test_clamped_modes_are_mass_orthonormal_with_tip_terms():
     sh = beam.modal_shapes(5, mu=mu, eta=eta)
     x, w = np.polynomial.legendre.leggauss(400)
     xi, w = 0.5 * (x + 1), 0.5 * w
-    psi = np.array([beam.evaluate_mode(l, c, xi) for l, c in zip(sh.lam, sh.coefficients)])
-    tip = np.array([beam.evaluate_mode(l, c, 1.0) for l, c in zip(sh.lam, sh.coefficients)])
-    slope = np.array([beam.evaluate_mode(l, c, 1.0, 1) for l, c in zip(sh.lam, sh.coefficients)])
+    psi = np.array([beam.evaluate_mode(l, c, xi) for l, c in zip(sh.lam, sh.coefficients, strict=True)])
+    tip = np.array([beam.evaluate_mode(l, c, 1.0) for l, c in zip(sh.lam, sh.coefficients, strict=True)])
+    slope = np.array([beam.evaluate_mode(l, c, 1.0, 1) for l, c in zip(sh.lam, sh.coefficients, strict=True)])
     gram = (psi * w) @ psi.T + mu * np.outer(tip, tip) + eta * np.outer(slope, slope)
     np.testing.assert_allclose(gram, np.eye(5), atol=1e-9)
 
@@ -51,7 +51,7 @@ def test_free_hub_model_frequencies_converge_to_exact():
         model = beam.assumed_modes_frequencies(beam.modal_shapes(n, mu=mu), chi=chi)[:3]
         assert np.all(model >= exact * (1 - 1e-12)), "Rayleigh-Ritz bounds from above"
         errors.append(np.max(np.abs(model / exact - 1)))
-    assert all(b < a for a, b in zip(errors, errors[1:]))
+    assert all(b < a for a, b in zip(errors, errors[1:], strict=True))
     assert errors[-1] < 1e-7
 
 

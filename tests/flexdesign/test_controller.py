@@ -36,12 +36,12 @@ def _hand(params, *, filtered=True, friction=True, velocity="actual"):
     s1 = [th, math.exp(-(v / vs) ** 2) * th, v]
     y = [thr, -m["w0pp"]] + (s1 if friction else [0.0, 0.0, 0.0])
     p_hat = [STATE[f"x_{n}_hat"] for n in ("J_h", "EI", "F_C", "F_SC", "F_V")]
-    ff = sum(a * b for a, b in zip(y, p_hat))
+    ff = sum(a * b for a, b in zip(y, p_hat, strict=True))
     u = (ff - c.k_r * abs(EI * m["w0pp"] * (m["theta_d_dot"] - c.Lambda * e)) * s
          - (ed + c.Lambda * e) / c.k_m - c.k_D * (STATE["x_s_hat"] if filtered else s)
          - c.K_r * math.tanh(s / c.gamma_1))
     gam = [g.J_h, g.EI, g.F_C, g.F_SC, g.F_V] if friction else [g.J_h, g.EI, 0, 0, 0]
-    p_dot = [-gi * yi * s for gi, yi in zip(gam, y)]
+    p_dot = [-gi * yi * s for gi, yi in zip(gam, y, strict=True)]
     _hand.regressor = y
     return u, s, e, [e, (s - STATE["x_s_hat"]) / c.T] + p_dot
 

@@ -55,7 +55,8 @@ def test_sampled_ideal_loop_approaches_continuous_loop_at_high_rate():
 
 def test_divergence_names_time_and_signal():
     params = load_preset()
-    with pytest.raises(SimulationDiverged, match=r"diverged at t = [0-9.]+ s: (theta|theta_dot|u|s|w0pp)") as info:
+    pattern = r"diverged at t = [0-9.]+ s: (theta|theta_dot|u|s|w0pp)"
+    with pytest.raises(SimulationDiverged, match=pattern) as info:
         simulate(params, duration=2.0, ideal=True, overrides={"k_D": 1e5})
     assert info.value.time < 2.0
     assert info.value.signal in ("theta", "theta_dot", "u", "s", "w0pp")
