@@ -51,7 +51,7 @@ def test_free_hub_model_frequencies_converge_to_exact():
         model = beam.assumed_modes_frequencies(beam.modal_shapes(n, mu=mu), chi=chi)[:3]
         assert np.all(model >= exact * (1 - 1e-12)), "Rayleigh-Ritz bounds from above"
         errors.append(np.max(np.abs(model / exact - 1)))
-    assert all(b < a for a, b in zip(errors, errors[1:], strict=True))
+    assert all(b < a for a, b in zip(errors[:-1], errors[1:], strict=True))
     assert errors[-1] < 1e-7
 
 
