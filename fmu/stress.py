@@ -11,6 +11,7 @@ forward Euler, which is what a simple importer does:
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import resource
@@ -158,5 +159,8 @@ def instance_cycles(fmu_path: Path, *, cycles: int = 200, duration: float = 0.2,
             finally:
                 inst.free()
             log.clear()
+            # Collect Python garbage first (FMPy's wrapper objects form reference cycles), so
+            # that the figure measures what the FMU and its library leave behind.
+            gc.collect()
             rss[c] = resident_kib()
     return CycleReport(rss_kib=rss, warmup=warmup)
