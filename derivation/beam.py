@@ -33,7 +33,13 @@ from functools import lru_cache
 import mpmath
 import sympy as sp
 
-from derivation.calculus import boundary_symbol, evaluate_at, integrate_by_parts, is_zero
+from derivation.calculus import (
+    boundary_symbol,
+    evaluate_at,
+    field_as_symbols,
+    integrate_by_parts,
+    is_zero,
+)
 from derivation.errors import DerivationError, ParameterError
 from derivation.result import FAILS, CheckResult, verdict
 
@@ -89,6 +95,11 @@ theta = sp.Function("theta", real=True)(t)
 
 _th_d = sp.diff(theta, t)
 _th_dd = sp.diff(theta, t, 2)
+
+
+def _tex(expr: sp.Expr) -> str:
+    """LaTeX with w(x, t), theta(t) and their derivatives shown as dotted/primed symbols."""
+    return sp.latex(field_as_symbols(expr, w, x, t))
 
 
 def _wb(x_order: int, t_order: int, at: str) -> sp.Symbol:
@@ -269,9 +280,9 @@ def check_link_energy_rate() -> CheckResult:
         id="link_energy_rate",
         equations=(11, 12),
         status=status,
-        statement=r"\dot E_L \ni \int_0^l " + sp.latex(printed) + r"\,dx",
-        result=r"\partial_t(\text{density of (11)}) = " + sp.latex(d.rate_integrand),
-        correction=None if printed_ok else sp.latex(corrected),
+        statement=r"\dot E_L = \int_0^l \left[" + _tex(printed) + r"\right]dx + \dots",
+        result=r"\partial_t(\text{density of (11)}) = " + _tex(sp.factor_terms(d.rate_integrand)),
+        correction=None if printed_ok else _tex(corrected),
         note=(
             "d/dt of the integrand of (11) was compared with the printed integrand of (12); "
             f"difference is zero as printed: {printed_ok}; with EI w'' w_t'' in the first term: "
@@ -301,17 +312,17 @@ def check_tip_boundary_conditions() -> CheckResult:
         status=status,
         statement=(
             r"\dot E_L = -EI w''_0\dot\theta \text{ with (4) } "
-            + sp.latex(p4)
+            + _tex(p4)
             + r",\ \text{(5) } "
-            + sp.latex(p5)
+            + _tex(p5)
         ),
         result=(
             r"\dot E_L + EI w''_0\dot\theta = "
-            + sp.latex(d.boundary_terms)
+            + _tex(d.boundary_terms)
             + r";\ \text{with (4)-(5) this is } "
-            + sp.latex(d.boundary_terms_printed)
+            + _tex(d.boundary_terms_printed)
         ),
-        correction=None if printed_ok else sp.latex(c1) + r",\quad " + sp.latex(c2),
+        correction=None if printed_ok else _tex(c1) + r",\quad " + _tex(c2),
         note=(
             "Integration by parts leaves (l theta_dot + w_dot_l)(M_p(l theta_ddot + w_ddot_l) - "
             "EI w'''_l) + (theta_dot + w_dot'_l)(EI w''_l + J_p(theta_ddot + w_ddot'_l)). "
@@ -539,7 +550,9 @@ def clamped_mode_shape() -> ModeShape:
     a, b = sp.symbols("a b")
     rows = [_dimensionless(r) for r in _modal_tip_rows(a * u1 + b * u2)]
     shear = rows[0]  # from EI w'''_l = M_p(...)
-    sigma = sp.simplify(-sp.solve(shear.subs(a, 1), b)[0])
+    # shear = a*r_a + b*r_b = 0 with phi = u1 - sigma*u2, i.e. a = 1, b = -sigma
+    r_a, r_b = sp.diff(shear, a), sp.diff(shear, b)
+    sigma = sp.factor_terms(sp.cancel(r_a / r_b))
     return ModeShape(expression=u1 - sigma * u2, sigma=sigma, xi=xi, lam=lam)
 
 
@@ -638,7 +651,7 @@ def free_hub_eigenvalues(chi: float, mu: float, eta: float, n: int) -> tuple[flo
 def mode_symbol(name: str, k: int, at: str) -> sp.Symbol:
     r"""Symbol for the k-th x-derivative of mode ``name`` at boundary ``at``, e.g.
     :math:`\phi_i''_{l}`."""
-    return sp.Symbol(name + "'" * k + "_{" + at + "}", real=True)
+    return sp.Symbol("{" + sp.latex(sp.Symbol(name)) + "'" * k + "}_{" + at + "}", real=True)
 
 
 def evaluate_mode_at(expr: sp.Expr, phis: tuple[sp.Expr, ...], point: sp.Expr, at: str) -> sp.Expr:
@@ -751,7 +764,7 @@ def clamped_mode_orthogonality() -> ModeOrthogonality:
     mass_product = sp.Integral(rho * phi_i * phi_j, (x, 0, l)) + tip_mass
     identity = at(antider, l, "l") - at(antider, 0, "0") + (wi**2 - wj**2) * tip_mass
     values = clamped_mode_boundary_values("phi_i", wi) | clamped_mode_boundary_values("phi_j", wj)
-    clamp = {k: v for k, v in values.items() if str(k).endswith("_{0}")}
+    clamp = {k: v for k, v in values.items() if k.name.endswith("_{0}")}
     tips = {k: v for k, v in values.items() if k not in clamp}
     bracket = sp.expand(identity.subs(clamp).subs(tips))
     return ModeOrthogonality(
@@ -773,11 +786,11 @@ def check_mode_orthogonality() -> CheckResult:
         id="clamped_mode_orthogonality",
         equations=(1, 3, 4, 5),
         status=verdict(ok, False),
-        statement=(r"(\omega_i^2-\omega_j^2)\left(" + sp.latex(o.mass_product) + r"\right) = 0"),
+        statement=(r"(\omega_i^2-\omega_j^2)\left(" + _tex(o.mass_product) + r"\right) = 0"),
         result=r"(\omega_i^2-\omega_j^2)\langle\phi_i,\phi_j\rangle_M = "
-        + sp.latex(o.identity)
+        + _tex(o.identity)
         + r" = "
-        + sp.latex(o.bracket),
+        + _tex(o.bracket),
         correction=None if ok else r"\text{not orthogonal}",
         note=(
             "Derived, not printed in the paper (it is implied by the modal model). The interior "
@@ -827,7 +840,7 @@ def check_clamped_frequency_equation() -> CheckResult:
         equations=(1, 3, 4, 5),
         status=verdict(ok, False),
         statement=r"\det B(\lambda;\mu,\eta) = 0 \text{ (clamped hub, payload } M_p, J_p)",
-        result=sp.latex(fe.expression) + " = 0",
+        result=sp.latex(sp.collect(fe.expression, [mu, eta])) + " = 0",
         correction=None if ok else r"\text{table mismatch}",
         note="Roots vs published clamped-free tables (rtol 1e-4): " + "; ".join(rows),
     )
@@ -852,7 +865,7 @@ def check_free_hub_frequency_equation() -> CheckResult:
         equations=(1, 2, 3, 4, 5),
         status=status,
         statement=r"\det B(\lambda;\chi,\mu,\eta) = 0 \text{ (free hub of inertia } J_h)",
-        result=sp.latex(fe.expression) + " = 0",
+        result=sp.latex(sp.collect(fe.expression, [chi, mu, eta])) + " = 0",
         correction=None if status != FAILS else r"\text{limit or table mismatch}",
         note=(
             f"Coefficient of chi equals lambda^3 times the clamped expression: {limit_ok} "

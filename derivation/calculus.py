@@ -19,6 +19,7 @@ __all__ = [
     "evaluate_at",
     "is_zero",
     "time_signals_as_symbols",
+    "field_as_symbols",
 ]
 
 
@@ -92,7 +93,7 @@ def boundary_symbol(name: str, x_order: int, t_order: int, at: str) -> sp.Symbol
     if t_order not in _DOTS:
         raise ValueError(f"time-derivative order {t_order} not supported (max 3)")
     core = _DOTS[t_order] % name
-    return sp.Symbol(core + "'" * x_order + "_{" + at + "}", real=True)
+    return sp.Symbol("{" + core + "'" * x_order + "}_{" + at + "}", real=True)
 
 
 def evaluate_at(
@@ -170,3 +171,21 @@ def time_signals_as_symbols(expr: sp.Expr, display: dict[str, str] | None = None
         if f.args == (t,):
             mapping[f] = sp.Symbol(base(f), real=True)
     return expr.xreplace(mapping)
+
+
+def field_as_symbols(expr: sp.Expr, func: sp.Expr, x: sp.Symbol, t: sp.Symbol) -> sp.Expr:
+    r"""Display form (LaTeX only) of an expression in a field ``func(x, t)``.
+
+    Each derivative :math:`\partial_x^a\partial_t^b w` becomes a symbol such as
+    :math:`\dot w''`; time signals ``f(t)`` become dotted symbols
+    (:func:`time_signals_as_symbols`).
+    """
+    name = str(func.func)
+    mapping: dict[sp.Expr, sp.Expr] = {func: sp.Symbol(name, real=True)}
+    for d in expr.atoms(sp.Derivative):
+        if d.expr != func:
+            continue
+        orders = dict(d.variable_count)
+        a, b = int(orders.get(x, 0)), int(orders.get(t, 0))
+        mapping[d] = sp.Symbol("{" + _DOTS[b] % name + "'" * a + "}", real=True)
+    return time_signals_as_symbols(expr.xreplace(mapping))
