@@ -13,8 +13,10 @@ validate
     FMPy validation, simulation and comparison with the in-process model.
 cosim
     Fixed-step master coupling the plant and controller FMUs.
+instance
+    Thin FMPy FMI 3 Model Exchange wrapper used by the fixed-step drivers.
 stress
-    Instantiate/simulate/free cycles with a resident-memory record.
+    Instantiate/simulate/free cycles with a resident-memory record; instances side by side.
 archive
     Safe reading and atomic writing of FMU archives.
 errors

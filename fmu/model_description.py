@@ -7,6 +7,8 @@ description CasADi wrote; nothing is written per variable by hand:
 * helper variables CasADi adds for binding equations (``__assign__der(x)__``, ...) are never
   computed by the wrapper and are not legal names under the declared *structured* naming
   convention; they are removed (their value references simply stay unused);
+* ``min``/``max`` come from the tables (an exclusive minimum is written as the next larger
+  double, the smallest value the binary accepts);
 * every unit in use is declared in ``UnitDefinitions`` (with SI base-unit exponents when the unit
   string is a product of known SI units);
 * start values are rewritten in round-trip precision (CasADi prints 6 significant digits while
@@ -20,6 +22,7 @@ description CasADi wrote; nothing is written per variable by hand:
 
 from __future__ import annotations
 
+import math
 import re
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping
@@ -223,7 +226,10 @@ def repair_model_description(xml: bytes, *, system: SymbolicSystem, time_name: s
                 element.set("start", _fmt(var.value))
             if element.get("causality") in ("parameter", "input"):
                 if var.min is not None:
-                    element.set("min", _fmt(var.min))
+                    # FMI's min is inclusive; an exclusive minimum becomes the next double up,
+                    # which is exactly the smallest value the guard in the binary accepts.
+                    low = math.nextafter(var.min, math.inf) if var.min_exclusive else var.min
+                    element.set("min", _fmt(low))
                 if var.max is not None:
                     element.set("max", _fmt(var.max))
         unit = element.get("unit")

@@ -53,7 +53,8 @@ def test_variables_generated_from_tables(fmus, systems, kind):
         assert el.get("description") == var.description
         assert el.get("unit", "") == var.unit
         if var.min is not None:
-            assert float(el.get("min")) == var.min
+            low = math.nextafter(var.min, math.inf) if var.min_exclusive else var.min
+            assert float(el.get("min")) == low
         if var.max is not None:
             assert float(el.get("max")) == var.max
     for var in system.states:
