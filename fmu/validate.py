@@ -266,6 +266,8 @@ class ComparisonReport:
         The tolerance rule of each checked output (readable).
     fmu_wall_time_s, reference_wall_time_s : float
         Wall-clock time of the FMPy run and of the in-process run.
+    notes : tuple of str
+        Remarks that are not problems (e.g. FMU parameter defaults differing from the model's).
     """
 
     fmu_path: Path
@@ -277,6 +279,7 @@ class ComparisonReport:
     tolerances: dict[str, str]
     fmu_wall_time_s: float = float("nan")
     reference_wall_time_s: float = float("nan")
+    notes: tuple[str, ...] = ()
 
     @property
     def passed(self) -> bool:
@@ -299,6 +302,8 @@ class ComparisonReport:
         if math.isfinite(self.fmu_wall_time_s):
             lines.append(f"  wall time: FMU (FMPy CVode) {self.fmu_wall_time_s:.3f} s, in-process "
                          f"{self.reference_wall_time_s:.3f} s")
+        for note in self.notes:
+            lines.append(f"  note: {note}")
         for problem in self.problems:
             lines.append(f"  problem: {problem}")
         return "\n".join(lines)
@@ -314,6 +319,27 @@ def _resolve_tolerances(tolerances: Mapping[str, Tolerance | float]) -> dict[str
         else:
             raise FmuInputError(f"tolerances.{name}: expected a float or Tolerance, got {tol!r}")
     return out
+
+
+def _compare_interfaces(fmu_path: Path, system: SymbolicSystem,
+                        p: np.ndarray) -> tuple[list[str], list[str]]:
+    """Problems (variables differ) and notes (parameter defaults differ) FMU vs system."""
+    root = ET.fromstring(read_member(fmu_path, "modelDescription.xml"))
+    fmu_vars = {v.get("name"): v for v in root.find("ModelVariables")}
+    wanted = {v.name for v in (*system.states, *system.inputs, *system.parameters,
+                               *system.outputs)}
+    missing = sorted(wanted - set(fmu_vars))
+    if missing:
+        return [f"the FMU lacks variables of the model {system.name}: {missing} (exported "
+                f"from a different structure?)"], []
+    differing = [v.name for v, value in zip(system.parameters, p, strict=True)
+                 if float(fmu_vars[v.name].get("start", "nan")) != float(value)]
+    notes = []
+    if differing:
+        notes.append(f"{len(differing)} parameter default(s) of the FMU differ from the model "
+                     f"({', '.join(differing[:6])}{', ...' if len(differing) > 6 else ''}); "
+                     f"the model's values were set as start values")
+    return [], notes
 
 
 def compare_with_simulation(fmu_path: Path, system: SymbolicSystem, *, duration: float,
@@ -378,7 +404,11 @@ def compare_with_simulation(fmu_path: Path, system: SymbolicSystem, *, duration:
         u[input_names.index(name)] = float(value)
 
     problems = validate_fmu_file(fmu_path)
-    model_name = model_name_of(fmu_path) if not problems else "?"
+    notes: list[str] = []
+    model_name = "?"
+    if not problems:
+        model_name = model_name_of(fmu_path)
+        problems, notes = _compare_interfaces(fmu_path, system, p)
     deviations: dict[str, float] = {}
     allowed: dict[str, float] = {}
     fmu_wall = float("nan")
@@ -413,7 +443,8 @@ def compare_with_simulation(fmu_path: Path, system: SymbolicSystem, *, duration:
     return ComparisonReport(fmu_path=fmu_path, model_name=model_name, duration=float(duration),
                             problems=tuple(problems), deviations=deviations, allowed=allowed,
                             tolerances={k: str(v) for k, v in tols.items()},
-                            fmu_wall_time_s=fmu_wall, reference_wall_time_s=ref_wall)
+                            fmu_wall_time_s=fmu_wall, reference_wall_time_s=ref_wall,
+                            notes=tuple(notes))
 
 
 def validate_against_simulation(fmu_path: Path, params: Any, *,

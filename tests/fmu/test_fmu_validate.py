@@ -121,3 +121,28 @@ def test_failed_run_raises_with_fmu_log(toy_fmu):
     with pytest.raises(FmuSimulationError, match="rejected k = -1") as info:
         simulate_fmu_file(toy_fmu, duration=1.0, output_interval=0.1, start_values={"k": -1.0})
     assert any("logStatusError" in m for m in info.value.messages)
+
+
+def test_config_parameters_are_applied_and_noted(fmus, params):
+    """An FMU exported from the preset, validated against a changed configuration: the
+    configuration's values are set as start values (noted), and the comparison passes."""
+    from dataclasses import replace
+
+    from flexdesign import closedloop
+
+    system = closedloop.closed_loop_system(params)
+    k = system.parameters[[v.name for v in system.parameters].index("k")]
+    changed = replace(system, parameters=tuple(replace(v, value=8.0) if v is k else v
+                                               for v in system.parameters))
+    report = compare_with_simulation(fmus["closed-loop"], changed, duration=2.0,
+                                     tolerances={"theta": THETA_TOL})
+    assert report.passed, report.summary()
+    assert any("1 parameter default(s)" in n and "k" in n for n in report.notes)
+    assert "note:" in report.summary()
+
+
+def test_structure_mismatch_is_a_problem(fmus, systems):
+    report = compare_with_simulation(fmus["plant"], systems["controller"], duration=1.0,
+                                     tolerances={"u": 1.0})
+    assert not report.passed
+    assert "lacks variables" in report.problems[0]
