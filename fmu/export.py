@@ -87,6 +87,12 @@ def _check_system(system: SymbolicSystem, identifier: str) -> None:
                     f"admissible range [{var.min}, {var.max}]")
             if label == "state" and not math.isfinite(var.value):
                 raise FmuInputError(f"{system.name}: state {var.name} has no finite start value")
+    undefined = [var.name for i, var in enumerate(system.outputs)
+                 if system.output[i].is_constant() and not math.isfinite(float(system.output[i]))]
+    if undefined:
+        # The FMU reports a non-finite value as an error, so such an output could never be read.
+        raise FmuInputError(f"{system.name}: outputs {undefined} are constant NaN/inf "
+                            f"(not defined for this system)")
 
 
 def _options(var: Variable, *, with_range: bool) -> dict[str, Any]:
