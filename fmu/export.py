@@ -39,6 +39,9 @@ from fmu.model_description import declared_variables, repair_model_description
 __all__ = [
     "COMPILER_FLAGS",
     "KINDS",
+    "KIND_REFERENCE_DURATION",
+    "REFERENCE_INTERVAL",
+    "REFERENCE_MEMBER",
     "TIME_NAME",
     "export_fmu",
     "export_kind",
@@ -51,6 +54,12 @@ TIME_NAME = "time"
 COMPILER_FLAGS: tuple[str, ...] = ("-O2",)
 #: Linker flags (the generated code calls libm).
 LINKER_FLAGS: tuple[str, ...] = ("-lm",)
+#: Archive member holding the shipped reference output (see ``reference_duration``).
+REFERENCE_MEMBER = "extra/org.flexdesign.reference/reference.csv"
+#: Output interval of the shipped reference [s].
+REFERENCE_INTERVAL = 0.01
+#: Length of the shipped reference of :func:`export_kind` [s] (the paper's scenario).
+KIND_REFERENCE_DURATION = 30.0
 #: FMU kinds of the project and the :mod:`flexdesign.closedloop` builder of each.
 KINDS: dict[str, str] = {
     "closed-loop": "closed_loop_system",
@@ -173,8 +182,19 @@ def _patch_build_description(text: bytes, identifier: str) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
 
+def _reference_csv(system: SymbolicSystem, duration: float) -> str:
+    """In-process outputs on the reference grid as CSV text (round-trip precision)."""
+    from flexdesign.simulate import simulate_system
+
+    t, _, y = simulate_system(system, duration=duration, dt_out=REFERENCE_INTERVAL)
+    lines = [",".join([TIME_NAME, *(v.name for v in system.outputs)])]
+    lines += [",".join(repr(float(v)) for v in (ti, *row)) for ti, row in zip(t, y, strict=True)]
+    return "\n".join(lines) + "\n"
+
+
 def export_fmu(system: SymbolicSystem, path: Path, *, model_name: str | None = None,
-               stop_time: float | None = None) -> Path:
+               stop_time: float | None = None,
+               reference_duration: float | None = None) -> Path:
     """Export a symbolic system as a validated FMI 3.0 Model Exchange FMU.
 
     Parameters
@@ -186,7 +206,12 @@ def export_fmu(system: SymbolicSystem, path: Path, *, model_name: str | None = N
     model_name : str, optional
         Model name and FMI model identifier (a C identifier); default ``system.name``.
     stop_time : float, optional
-        ``DefaultExperiment/stopTime`` of the FMU.
+        ``DefaultExperiment/stopTime`` of the FMU (default ``reference_duration``).
+    reference_duration : float, optional
+        When given, the in-process simulation of the system over this many seconds (nominal
+        values, 10 ms grid, :func:`flexdesign.simulate.simulate_system`) is shipped in the FMU
+        as :data:`REFERENCE_MEMBER`, so that a rebuilt or imported FMU can be checked against it
+        without the Python model (:func:`fmu.validate.compare_with_shipped_reference`).
 
     Returns
     -------
@@ -215,6 +240,12 @@ def export_fmu(system: SymbolicSystem, path: Path, *, model_name: str | None = N
         raise FmuInputError(f"FMU path {str(path)!r} must end in .fmu")
     identifier = model_name or system.name
     _check_system(system, identifier)
+    if reference_duration is not None and not (math.isfinite(reference_duration)
+                                               and reference_duration >= REFERENCE_INTERVAL):
+        raise FmuInputError(f"reference_duration: {reference_duration!r} must be finite and "
+                            f">= {REFERENCE_INTERVAL}")
+    if stop_time is None:
+        stop_time = reference_duration
     path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="flexdesign_fmu_") as tmp, contextlib.chdir(tmp):
         try:
@@ -238,6 +269,10 @@ def export_fmu(system: SymbolicSystem, path: Path, *, model_name: str | None = N
         Path("modelDescription.xml").write_bytes(repair_model_description(
             raw_md, system=system, time_name=TIME_NAME, stop_time=stop_time,
             generation_tool=f"flexdesign fmu.export (CasADi {ca.__version__} DaeBuilder)"))
+        if reference_duration is not None:
+            Path("reference.csv").write_text(_reference_csv(system, reference_duration),
+                                             encoding="utf-8")
+            files["reference.csv"] = REFERENCE_MEMBER
 
         try:
             files = dict(dae.compile_fmu(files, {
@@ -281,7 +316,8 @@ def export_kind(kind: str, params: Any, out: Path) -> Path:
     Returns
     -------
     Path
-        The written FMU.
+        The written FMU; it ships the in-process outputs of the
+        :data:`KIND_REFERENCE_DURATION` s scenario as :data:`REFERENCE_MEMBER`.
 
     Raises
     ------
@@ -293,4 +329,4 @@ def export_kind(kind: str, params: Any, out: Path) -> Path:
     from flexdesign import closedloop
 
     system = getattr(closedloop, KINDS[kind])(params)
-    return export_fmu(system, Path(out))
+    return export_fmu(system, Path(out), reference_duration=KIND_REFERENCE_DURATION)

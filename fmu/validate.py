@@ -6,6 +6,8 @@
   safely; FMI errors become :class:`~fmu.errors.FmuSimulationError` carrying the FMU's log.
 * :func:`compare_with_simulation` -- simulate the FMU and the in-process CasADi model
   (:func:`flexdesign.simulate.simulate_system`) from the same parameters and compare the outputs.
+* :func:`compare_with_shipped_reference` -- compare an FMU (e.g. rebuilt from its sources) with
+  the reference output it ships, without the Python model;
 * :func:`validate_against_simulation` -- what ``flexdesign validate-fmu FILE`` runs.
 
 Tolerances
@@ -20,6 +22,7 @@ deviations measured on the paper's 30 s scenario are far below these bounds (see
 
 from __future__ import annotations
 
+import io
 import math
 import tempfile
 import time
@@ -41,8 +44,10 @@ __all__ = [
     "FmuSimulation",
     "ComparisonReport",
     "Tolerance",
+    "compare_with_shipped_reference",
     "compare_with_simulation",
     "model_name_of",
+    "read_shipped_reference",
     "simulate_fmu_file",
     "validate_against_simulation",
     "validate_fmu_file",
@@ -300,8 +305,10 @@ class ComparisonReport:
                 else:
                     lines.append(f"  {name:<12} {dev:18.3e} {'-':>12}  (not checked)")
         if math.isfinite(self.fmu_wall_time_s):
-            lines.append(f"  wall time: FMU (FMPy CVode) {self.fmu_wall_time_s:.3f} s, in-process "
-                         f"{self.reference_wall_time_s:.3f} s")
+            line = f"  wall time: FMU (FMPy) {self.fmu_wall_time_s:.3f} s"
+            if math.isfinite(self.reference_wall_time_s):
+                line += f", in-process {self.reference_wall_time_s:.3f} s"
+            lines.append(line)
         for note in self.notes:
             lines.append(f"  note: {note}")
         for problem in self.problems:
@@ -319,6 +326,104 @@ def _resolve_tolerances(tolerances: Mapping[str, Tolerance | float]) -> dict[str
         else:
             raise FmuInputError(f"tolerances.{name}: expected a float or Tolerance, got {tol!r}")
     return out
+
+
+def _compare_signals(t_ref: np.ndarray, reference: Mapping[str, np.ndarray], run: FmuSimulation,
+                     tols: Mapping[str, Tolerance], deviations: dict[str, float],
+                     allowed: dict[str, float]) -> list[str]:
+    """Fill ``deviations``/``allowed``; return the tolerance violations."""
+    problems = []
+    for name, y_ref in reference.items():
+        y_fmu = np.interp(t_ref, run.time, run[name])
+        deviations[name] = float(np.max(np.abs(y_fmu - y_ref)))
+        if name in tols:
+            allowed[name] = tols[name].allowed(y_ref)
+            if not deviations[name] <= allowed[name]:
+                problems.append(f"{name}: max abs deviation {deviations[name]:.3e} exceeds "
+                                f"{allowed[name]:.3e} ({tols[name]})")
+    step = t_ref[1] - t_ref[0] if t_ref.size > 1 else 0.0
+    if run.time[-1] < t_ref[-1] - 0.5 * step:
+        problems.append(f"FMU run stopped at t = {run.time[-1]:g} s")
+    return problems
+
+
+def read_shipped_reference(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Read the reference output an FMU ships (``fmu.export.REFERENCE_MEMBER``).
+
+    Returns
+    -------
+    time : ndarray
+        Output times [s].
+    signals : dict of str to ndarray
+        Reference outputs by name.
+
+    Raises
+    ------
+    FmuInputError
+        If the FMU ships no (readable) reference.
+    """
+    from fmu.export import REFERENCE_MEMBER
+
+    text = read_member(Path(path), REFERENCE_MEMBER).decode("utf-8")
+    header, _, body = text.partition("\n")
+    names = header.strip().split(",")
+    try:
+        data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2)
+    except ValueError as exc:
+        raise FmuInputError(f"{path}: unreadable shipped reference ({exc})") from None
+    if data.shape[1] != len(names) or names[0] != "time" or data.shape[0] < 2:
+        raise FmuInputError(f"{path}: malformed shipped reference")
+    return data[:, 0], {n: data[:, i] for i, n in enumerate(names) if i > 0}
+
+
+def compare_with_shipped_reference(fmu_path: Path, *,
+                                   tolerances: Mapping[str, Tolerance | float],
+                                   solver: str = "CVode",
+                                   step_size: float | None = None) -> ComparisonReport:
+    """Compare an FMU with the reference output it ships -- no Python model needed.
+
+    Useful after rebuilding the FMU from its sources on another platform.  The FMU runs with its
+    own default start values over the reference's time span and grid; tolerance entries for
+    outputs the reference lacks are skipped.
+
+    Parameters
+    ----------
+    fmu_path : Path
+        FMU exported with ``reference_duration`` (all :func:`fmu.export.export_kind` FMUs).
+    tolerances : mapping
+        Output name -> :class:`Tolerance` (or a float, read as ``atol``).
+    solver, step_size
+        As in :func:`simulate_fmu_file`.
+
+    Returns
+    -------
+    ComparisonReport
+    """
+    fmu_path = Path(fmu_path)
+    tols = _resolve_tolerances(tolerances)
+    problems = validate_fmu_file(fmu_path)
+    deviations: dict[str, float] = {}
+    allowed: dict[str, float] = {}
+    fmu_wall = float("nan")
+    model_name = "?"
+    t_ref = np.zeros(1)
+    if not problems:
+        model_name = model_name_of(fmu_path)
+        t_ref, reference = read_shipped_reference(fmu_path)
+        tols = {k: v for k, v in tols.items() if k in reference}
+        try:
+            run = simulate_fmu_file(fmu_path, duration=float(t_ref[-1]),
+                                    output_interval=float(t_ref[1] - t_ref[0]), solver=solver,
+                                    step_size=step_size, outputs=list(reference))
+            fmu_wall = run.wall_time_s
+            problems += _compare_signals(t_ref, reference, run, tols, deviations, allowed)
+        except FmuSimulationError as exc:
+            problems.append(str(exc))
+    return ComparisonReport(fmu_path=fmu_path, model_name=model_name, duration=float(t_ref[-1]),
+                            problems=tuple(problems), deviations=deviations, allowed=allowed,
+                            tolerances={k: str(v) for k, v in tols.items()},
+                            fmu_wall_time_s=fmu_wall,
+                            notes=("compared with the reference output shipped in the FMU",))
 
 
 def _compare_interfaces(fmu_path: Path, system: SymbolicSystem,
@@ -429,17 +534,8 @@ def compare_with_simulation(fmu_path: Path, system: SymbolicSystem, *, duration:
             problems.append(str(exc))
             run = None
         if run is not None:
-            for i, name in enumerate(output_names):
-                y_fmu = np.interp(t_ref, run.time, run[name])
-                deviations[name] = float(np.max(np.abs(y_fmu - y_ref[:, i])))
-                if name in tols:
-                    allowed[name] = tols[name].allowed(y_ref[:, i])
-                    if not deviations[name] <= allowed[name]:
-                        problems.append(
-                            f"{name}: max abs deviation {deviations[name]:.3e} exceeds "
-                            f"{allowed[name]:.3e} ({tols[name]})")
-            if run.time[-1] < duration - 0.5 * output_interval:
-                problems.append(f"FMU run stopped at t = {run.time[-1]:g} s")
+            reference = {name: y_ref[:, i] for i, name in enumerate(output_names)}
+            problems += _compare_signals(t_ref, reference, run, tols, deviations, allowed)
     return ComparisonReport(fmu_path=fmu_path, model_name=model_name, duration=float(duration),
                             problems=tuple(problems), deviations=deviations, allowed=allowed,
                             tolerances={k: str(v) for k, v in tols.items()},

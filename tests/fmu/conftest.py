@@ -55,7 +55,7 @@ def toy() -> SymbolicSystem:
 
 @pytest.fixture(scope="session")
 def toy_fmu(toy, fmu_dir) -> Path:
-    return export_fmu(toy, fmu_dir / "toy.fmu")
+    return export_fmu(toy, fmu_dir / "toy.fmu", reference_duration=4.0)
 
 
 @pytest.fixture(scope="session")

@@ -21,7 +21,7 @@ from fmu.errors import FmuExportError, FmuInputError
 from fmu.export import KINDS, TIME_NAME, export_fmu, export_kind, fmi3_include_dir
 from fmu.guard import GuardEntry, guard_header, patch_wrapper
 from fmu.model_description import si_base_units
-from fmu.validate import simulate_fmu_file, validate_fmu_file
+from fmu.validate import compare_with_shipped_reference, simulate_fmu_file, validate_fmu_file
 
 
 def _variables(path: Path) -> dict[str, ET.Element]:
@@ -117,6 +117,21 @@ def test_rebuild_from_shipped_sources(toy_fmu, tmp_path):
     a = simulate_fmu_file(toy_fmu, duration=3.0, output_interval=0.1)
     b = simulate_fmu_file(rebuilt, duration=3.0, output_interval=0.1)
     np.testing.assert_allclose(b["y_pos"], a["y_pos"], rtol=0, atol=1e-9)
+    # ... and the rebuilt FMU reproduces the reference output shipped inside it.
+    report = compare_with_shipped_reference(rebuilt, tolerances={"y_pos": 1e-5, "y_err": 1e-5})
+    assert report.passed, report.summary()
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_each_kind_ships_a_reference_it_reproduces(fmus, kind):
+    from fmu.export import KIND_REFERENCE_DURATION
+    from fmu.validate import DEFAULT_TOLERANCES, read_shipped_reference
+
+    t, signals = read_shipped_reference(fmus[kind])
+    assert t[-1] == pytest.approx(KIND_REFERENCE_DURATION)
+    report = compare_with_shipped_reference(fmus[kind], tolerances=DEFAULT_TOLERANCES)
+    assert report.passed, report.summary()
+    assert set(report.deviations) == set(signals)
 
 
 def test_export_writes_atomically_and_leaves_no_temporary(toy, tmp_path):
