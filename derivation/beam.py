@@ -311,10 +311,7 @@ def check_tip_boundary_conditions() -> CheckResult:
         equations=(1, 3, 4, 5, 11, 13),
         status=status,
         statement=(
-            r"\dot E_L = -EI w''_0\dot\theta \text{ with (4) } "
-            + _tex(p4)
-            + r",\ \text{(5) } "
-            + _tex(p5)
+            r"\dot E_L = -EI w''_0\dot\theta \text{ with (4) } " + _tex(p4) + r",\ \text{(5) } " + _tex(p5)
         ),
         result=(
             r"\dot E_L + EI w''_0\dot\theta = "
@@ -404,8 +401,19 @@ def _modal_tip_rows(Y: sp.Expr) -> list[sp.Expr]:
 
 
 def _dimensionless(expr: sp.Expr) -> sp.Expr:
+    """Substitute the ratios mu, eta, chi and drop the remaining factor in EI, rho, l."""
     subs = {M_p: mu * rho * l, J_p: eta * rho * l**3, J_h: chi * rho * l**3}
-    return sp.expand(sp.expand(expr.subs(subs)))
+    row = sp.factor_terms(sp.expand(expr.subs(subs)))
+    dims = {EI, rho, l}
+    kept = [
+        f
+        for f in sp.Mul.make_args(row)
+        if not (f.free_symbols and f.free_symbols <= dims) and not f.is_number
+    ]
+    out = sp.expand(sp.Mul(*kept))
+    if out.free_symbols & dims:
+        raise DerivationError("boundary row is not dimensionless after scaling")
+    return out
 
 
 def _trig_reduce(expr: sp.Expr) -> sp.Expr:
@@ -455,7 +463,7 @@ def clamped_frequency_equation() -> FrequencyEquation:
     rows = [phi.subs(xi, 0), sp.diff(phi, xi).subs(xi, 0)]
     rows += [_dimensionless(r) for r in _modal_tip_rows(phi)]
     matrix, _ = sp.linear_eq_to_matrix(rows, list(coeffs))
-    matrix = sp.Matrix(matrix.applyfunc(sp.simplify))
+    matrix = sp.Matrix(matrix.applyfunc(sp.expand))
     det = _trig_reduce(matrix.det(method="berkowitz"))
     factor, rest = _split_factor(det)
     const = sp.expand(rest).as_independent(lam)[0]
@@ -491,10 +499,10 @@ def free_hub_frequency_equation() -> FrequencyEquation:
     Y = sum((c * b for c, b in zip(coeffs, basis, strict=True)), sp.Integer(0))
     omega2 = EI * lam**4 / (rho * l**4)
     hub = EI * sp.diff(Y, xi, 2).subs(xi, 0) / l**2 + J_h * omega2 * sp.diff(Y, xi).subs(xi, 0) / l
-    rows = [Y.subs(xi, 0), _dimensionless(hub * l**2 / EI)]
+    rows = [Y.subs(xi, 0), _dimensionless(hub)]
     rows += [_dimensionless(r) for r in _modal_tip_rows(Y)]
     matrix, _ = sp.linear_eq_to_matrix(rows, list(coeffs))
-    matrix = sp.Matrix(matrix.applyfunc(sp.simplify))
+    matrix = sp.Matrix(matrix.applyfunc(sp.expand))
     det = _trig_reduce(matrix.det(method="berkowitz"))
     factor, rest = _split_factor(det)
     rest = sp.expand(rest)

@@ -203,7 +203,6 @@ class LyapunovRate:
     exact: sp.Expr
 
 
-@lru_cache(maxsize=2)
 def derive_lyapunov_rate(smoothed_regressor: bool = False) -> LyapunovRate:
     r"""Compute :math:`\dot V` of (26) along the closed loop (2), (22), (24).
 
@@ -218,6 +217,11 @@ def derive_lyapunov_rate(smoothed_regressor: bool = False) -> LyapunovRate:
     -------
     LyapunovRate
     """
+    return _lyapunov_rate(bool(smoothed_regressor))
+
+
+@lru_cache(maxsize=2)
+def _lyapunov_rate(smoothed_regressor: bool) -> LyapunovRate:
     c = controller_signals()
     y_a = sp.Matrix([c.theta_r_ddot, -W, *(S_smooth if smoothed_regressor else S)])
     V = lyapunov_function()

@@ -96,3 +96,12 @@ def test_check_result_validates_status():
         CheckResult("x", (1,), "maybe", "", "", None, "")
     with pytest.raises(ValueError, match="correction is required"):
         CheckResult("x", (1,), "fails", "", "", None, "")
+
+
+def test_derivation_does_not_import_flexdesign():
+    import subprocess
+    import sys
+
+    code = "import sys, derivation.report; sys.exit('flexdesign' in sys.modules)"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=report.__file__.rsplit("/", 2)[0])
+    assert proc.returncode == 0
