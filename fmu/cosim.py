@@ -123,8 +123,8 @@ def run_master(plant_fmu: Path, controller_fmu: Path, *, sources: Sources, durat
                 inst.free()
 
 
-def _integrate(plant: ModelExchangeInstance, ctrl: ModelExchangeInstance, sources: Sources, n: int, h: float,
-               log: list[str]) -> CosimResult:
+def _integrate(plant: ModelExchangeInstance, ctrl: ModelExchangeInstance, sources: Sources,
+               n: int, h: float, log: list[str]) -> CosimResult:
     c_from_p = [name for name in ctrl.inputs if name in plant.outputs]
     p_from_c = [name for name in plant.inputs if name in ctrl.outputs]
     c_external = [name for name in ctrl.inputs if name not in c_from_p]

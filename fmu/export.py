@@ -26,6 +26,7 @@ import os
 import re
 import tempfile
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,7 @@ __all__ = [
     "export_fmu",
     "export_kind",
     "fmi3_include_dir",
+    "kind_excitation",
 ]
 
 #: Name of the independent variable in every exported FMU.
@@ -182,19 +184,47 @@ def _patch_build_description(text: bytes, identifier: str) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
 
-def _reference_csv(system: SymbolicSystem, duration: float) -> str:
-    """In-process outputs on the reference grid as CSV text (round-trip precision)."""
+def _reference_csv(system: SymbolicSystem, duration: float,
+                   inputs: Mapping[str, float] | None) -> str:
+    """In-process run on the reference grid as CSV: time, the (constant) inputs, the outputs."""
     from flexdesign.simulate import simulate_system
 
-    t, _, y = simulate_system(system, duration=duration, dt_out=REFERENCE_INTERVAL)
-    lines = [",".join([TIME_NAME, *(v.name for v in system.outputs)])]
-    lines += [",".join(repr(float(v)) for v in (ti, *row)) for ti, row in zip(t, y, strict=True)]
+    names = [v.name for v in system.inputs]
+    unknown = sorted(set(inputs or {}) - set(names))
+    if unknown:
+        raise FmuInputError(f"reference_inputs: {system.name} has no inputs {unknown}")
+    u = system.u0.copy()
+    for name, value in (inputs or {}).items():
+        u[names.index(name)] = float(value)
+    t, _, y = simulate_system(system, duration=duration, dt_out=REFERENCE_INTERVAL, u=u)
+    lines = [",".join([TIME_NAME, *names, *(v.name for v in system.outputs)])]
+    lines += [",".join(repr(float(v)) for v in (ti, *u, *row))
+              for ti, row in zip(t, y, strict=True)]
     return "\n".join(lines) + "\n"
+
+
+def kind_excitation(kind: str, system: SymbolicSystem) -> dict[str, float]:
+    """Constant inputs of the reference run and of ``validate-fmu`` for each FMU kind.
+
+    The closed loop runs the paper's scenario with no disturbance.  The plant alone is driven by
+    a constant voltage of 1.3 times its breakaway level ``F_C + F_SC``, so that the hub slides
+    and the link vibrates; the controller alone sees a constant measured angle of 0.1 rad, a
+    desired angle of 0.3 rad and small constant rates, so that its integrator, filter and
+    adaptation all move.  With zero inputs both would stay at rest and prove little.
+    """
+    if kind == "plant":
+        p = dict(zip((v.name for v in system.parameters), system.p0, strict=True))
+        return {"u": 1.3 * float(p["F_C"] + p["F_SC"])}
+    if kind == "controller":
+        return {"theta": 0.1, "theta_dot": 0.2, "w0pp": 0.01, "theta_d": 0.3,
+                "theta_d_dot": 0.1}
+    return {}
 
 
 def export_fmu(system: SymbolicSystem, path: Path, *, model_name: str | None = None,
                stop_time: float | None = None,
-               reference_duration: float | None = None) -> Path:
+               reference_duration: float | None = None,
+               reference_inputs: Mapping[str, float] | None = None) -> Path:
     """Export a symbolic system as a validated FMI 3.0 Model Exchange FMU.
 
     Parameters
@@ -212,6 +242,9 @@ def export_fmu(system: SymbolicSystem, path: Path, *, model_name: str | None = N
         values, 10 ms grid, :func:`flexdesign.simulate.simulate_system`) is shipped in the FMU
         as :data:`REFERENCE_MEMBER`, so that a rebuilt or imported FMU can be checked against it
         without the Python model (:func:`fmu.validate.compare_with_shipped_reference`).
+    reference_inputs : mapping, optional
+        Constant input values of the reference run by name (default: the inputs' start values);
+        they are stored as columns of the reference.
 
     Returns
     -------
@@ -270,8 +303,8 @@ def export_fmu(system: SymbolicSystem, path: Path, *, model_name: str | None = N
             raw_md, system=system, time_name=TIME_NAME, stop_time=stop_time,
             generation_tool=f"flexdesign fmu.export (CasADi {ca.__version__} DaeBuilder)"))
         if reference_duration is not None:
-            Path("reference.csv").write_text(_reference_csv(system, reference_duration),
-                                             encoding="utf-8")
+            Path("reference.csv").write_text(
+                _reference_csv(system, reference_duration, reference_inputs), encoding="utf-8")
             files["reference.csv"] = REFERENCE_MEMBER
 
         try:
@@ -317,7 +350,8 @@ def export_kind(kind: str, params: Any, out: Path) -> Path:
     -------
     Path
         The written FMU; it ships the in-process outputs of the
-        :data:`KIND_REFERENCE_DURATION` s scenario as :data:`REFERENCE_MEMBER`.
+        :data:`KIND_REFERENCE_DURATION` s scenario (inputs from :func:`kind_excitation`) as
+        :data:`REFERENCE_MEMBER`.
 
     Raises
     ------
@@ -329,4 +363,5 @@ def export_kind(kind: str, params: Any, out: Path) -> Path:
     from flexdesign import closedloop
 
     system = getattr(closedloop, KINDS[kind])(params)
-    return export_fmu(system, Path(out), reference_duration=KIND_REFERENCE_DURATION)
+    return export_fmu(system, Path(out), reference_duration=KIND_REFERENCE_DURATION,
+                      reference_inputs=kind_excitation(kind, system))

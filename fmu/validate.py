@@ -355,7 +355,7 @@ def read_shipped_reference(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray
     time : ndarray
         Output times [s].
     signals : dict of str to ndarray
-        Reference outputs by name.
+        Recorded (constant) inputs and reference outputs by name.
 
     Raises
     ------
@@ -383,8 +383,8 @@ def compare_with_shipped_reference(fmu_path: Path, *,
     """Compare an FMU with the reference output it ships -- no Python model needed.
 
     Useful after rebuilding the FMU from its sources on another platform.  The FMU runs with its
-    own default start values over the reference's time span and grid; tolerance entries for
-    outputs the reference lacks are skipped.
+    own default parameters, the constant inputs recorded in the reference, over the reference's
+    time span and grid; tolerance entries for outputs the reference lacks are skipped.
 
     Parameters
     ----------
@@ -410,11 +410,16 @@ def compare_with_shipped_reference(fmu_path: Path, *,
     if not problems:
         model_name = model_name_of(fmu_path)
         t_ref, reference = read_shipped_reference(fmu_path)
+        root = ET.fromstring(read_member(fmu_path, "modelDescription.xml"))
+        inputs = {v.get("name") for v in root.find("ModelVariables")
+                  if v.get("causality") == "input"}
+        start_values = {n: float(reference.pop(n)[0]) for n in sorted(inputs & set(reference))}
         tols = {k: v for k, v in tols.items() if k in reference}
         try:
             run = simulate_fmu_file(fmu_path, duration=float(t_ref[-1]),
                                     output_interval=float(t_ref[1] - t_ref[0]), solver=solver,
-                                    step_size=step_size, outputs=list(reference))
+                                    step_size=step_size, outputs=list(reference),
+                                    start_values=start_values)
             fmu_wall = run.wall_time_s
             problems += _compare_signals(t_ref, reference, run, tols, deviations, allowed)
         except FmuSimulationError as exc:
@@ -549,6 +554,8 @@ def validate_against_simulation(fmu_path: Path, params: Any, *,
 
     The system is chosen by the FMU's ``modelName`` (``closed_loop``, ``plant`` or
     ``controller``, as written by :func:`fmu.export.export_kind`) and built from ``params``.
+    The closed loop runs the paper's scenario; the plant and the controller alone run with the
+    constant excitation of :func:`fmu.export.kind_excitation`.
 
     Parameters
     ----------
@@ -570,7 +577,7 @@ def validate_against_simulation(fmu_path: Path, params: Any, *,
         If the file is missing, not an FMU, or its model is not one of the project's kinds.
     """
     from flexdesign import closedloop
-    from fmu.export import KINDS
+    from fmu.export import KINDS, kind_excitation
 
     fmu_path = Path(fmu_path)
     if not (math.isfinite(duration) and duration > 0):
@@ -586,5 +593,7 @@ def validate_against_simulation(fmu_path: Path, params: Any, *,
     if name not in builders:
         raise FmuInputError(f"{fmu_path}: model {name!r} is not one of {sorted(builders)}")
     system = getattr(closedloop, builders[name])(params)
+    kind = next(k for k in KINDS if k.replace("-", "_") == name)
     return compare_with_simulation(fmu_path, system, duration=duration,
-                                   tolerances=DEFAULT_TOLERANCES, skip_missing=True)
+                                   tolerances=DEFAULT_TOLERANCES, skip_missing=True,
+                                   inputs=kind_excitation(kind, system))

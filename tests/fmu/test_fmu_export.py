@@ -123,7 +123,7 @@ def test_rebuild_from_shipped_sources(toy_fmu, tmp_path):
 
 
 @pytest.mark.parametrize("kind", sorted(KINDS))
-def test_each_kind_ships_a_reference_it_reproduces(fmus, kind):
+def test_each_kind_ships_a_reference_it_reproduces(fmus, systems, kind):
     from fmu.export import KIND_REFERENCE_DURATION
     from fmu.validate import DEFAULT_TOLERANCES, read_shipped_reference
 
@@ -131,7 +131,9 @@ def test_each_kind_ships_a_reference_it_reproduces(fmus, kind):
     assert t[-1] == pytest.approx(KIND_REFERENCE_DURATION)
     report = compare_with_shipped_reference(fmus[kind], tolerances=DEFAULT_TOLERANCES)
     assert report.passed, report.summary()
-    assert set(report.deviations) == set(signals)
+    system = systems[kind]
+    assert set(signals) == {v.name for v in (*system.inputs, *system.outputs)}
+    assert set(report.deviations) == {v.name for v in system.outputs}
 
 
 def test_export_writes_atomically_and_leaves_no_temporary(toy, tmp_path):

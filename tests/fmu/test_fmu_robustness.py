@@ -103,7 +103,7 @@ def test_unstable_euler_step_gives_error_status_not_nan(fmus):
     assert any("is not finite" in m for m in info.value.messages)
 
 
-# -- rejected values --------------------------------------------------------------------------------
+# -- rejected values -------------------------------------------------------------------------
 
 def _bad_values(var) -> list[float]:
     bad = [math.nan, math.inf, -math.inf]
