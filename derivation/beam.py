@@ -740,7 +740,9 @@ def clamped_mode_orthogonality() -> ModeOrthogonality:
     which is the exact x-derivative of
     :math:`EI(\phi_i'''\phi_j - \phi_i''\phi_j' + \phi_i'\phi_j'' - \phi_i\phi_j''')`
     (verified). Evaluating at 0 (clamp) and l (derived tip conditions, harmonic motion) gives
-    zero for the full mass product including the payload terms.
+    zero for the full mass product including the payload terms. Since
+    :math:`\omega^2 = EI\lambda^4/(\rho l^4)`, the prefactor is
+    :math:`(\lambda_i^4 - \lambda_j^4)\,EI/(\rho l^4)`.
 
     Returns
     -------

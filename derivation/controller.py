@@ -24,6 +24,7 @@ from functools import lru_cache
 import sympy as sp
 
 from derivation.calculus import is_zero, time_signals_as_symbols
+from derivation.errors import DerivationError
 from derivation.result import FAILS, CheckResult, verdict
 
 __all__ = [
@@ -159,7 +160,7 @@ def _theta_ddot_closed_loop(torque: sp.Expr, friction: sp.Expr) -> sp.Expr:
     residual = J_h * acc - EI * W + friction - torque  # linear in acc
     coeff = sp.diff(residual, acc)
     if coeff.has(acc) or coeff == 0:
-        raise ValueError("hub equation is not linear in the acceleration")
+        raise DerivationError("hub equation is not linear in the acceleration")
     return sp.expand(-residual.subs(acc, 0) / coeff)
 
 
@@ -239,16 +240,16 @@ def _lyapunov_rate(smoothed_regressor: bool) -> LyapunovRate:
     terms = sp.Add.make_args(with_adapt)
     for pt in p_tilde:
         if any(term.as_independent(pt, as_Add=False)[1] not in (1, pt) for term in terms):
-            raise ValueError("V_dot is not affine in the parameter errors")
+            raise DerivationError("V_dot is not affine in the parameter errors")
     candidates = set()
     for pt in p_tilde:
         g = with_adapt.coeff(pt)
         a_i, b_i = g.subs(sigma, 0), sp.expand(sp.diff(g, sigma))
         if b_i == 0:
-            raise ValueError("the adaptation sign does not enter the parameter-error terms")
+            raise DerivationError("the adaptation sign does not enter the parameter-error terms")
         candidates.add(sp.cancel(-a_i / b_i))
     if len(candidates) != 1:
-        raise ValueError("no single adaptation sign cancels all parameter-error terms")
+        raise DerivationError("no single adaptation sign cancels all parameter-error terms")
     (sig,) = candidates
     exact = sp.expand(with_adapt.subs(sigma, sig))
     return LyapunovRate(
@@ -282,9 +283,9 @@ def check_reference_acceleration() -> CheckResult:
         id="reference_acceleration_18",
         equations=(15, 16, 17, 18),
         status=verdict(ok, False),
-        statement=r"\ddot\theta_r = " + sp.latex(c.theta_r_ddot),
-        result=r"\frac{d}{dt}\dot\theta_r = " + sp.latex(sp.collect(sp.expand(derived), k)),
-        correction=None if ok else sp.latex(derived),
+        statement=r"\ddot\theta_r = " + _tex(c.theta_r_ddot),
+        result=r"\frac{d}{dt}\dot\theta_r = " + _tex(derived, (k,)),
+        correction=None if ok else _tex(derived),
         note=f"d/dt of (17) with (15), (16) minus printed (18) simplifies to zero: {ok}.",
     )
 
@@ -301,12 +302,12 @@ def check_sliding_dynamics() -> CheckResult:
         equations=(2, 6, 7, 15, 17, 19, 20, 21),
         status=verdict(ok, False),
         statement=r"J_h\dot s = \tau - \mathbf y^T\mathbf p - \varepsilon,\ \mathbf y = "
-        + sp.latex(c.y.T)
+        + _tex(c.y.T)
         + r"^T,\ \mathbf p = "
-        + sp.latex(c.p.T)
+        + _tex(c.p.T)
         + "^T",
         result=r"J_h\dot s\big|_{(2)} - (\tau - \mathbf y^T\mathbf p - \varepsilon) = "
-        + sp.latex(sp.simplify(lhs - rhs)),
+        + _tex(sp.simplify(lhs - rhs)),
         correction=None if ok else r"\text{see result}",
         note=f"J_h ds/dt with theta_ddot from (2) minus (19) simplifies to zero: {ok}.",
     )
@@ -332,7 +333,7 @@ def check_lyapunov_derivative_27() -> CheckResult:
         statement=r"\dot V = -EI w''_0\dot\theta + J_h s\dot s + \frac{k}{k_m}(e+\Lambda e_I)"
         r"(\dot e+\Lambda e) + k_D\hat s(s-\hat s) + \tilde{\mathbf p}^T\Gamma^{-1}"
         r"\dot{\tilde{\mathbf p}}",
-        result=r"\dot V_{\text{computed}} - \dot V_{(27)} = " + sp.latex(sp.expand(raw - printed)),
+        result=r"\dot V_{\text{computed}} - \dot V_{(27)} = " + _tex(sp.expand(raw - printed)),
         correction=None if ok else r"\text{see result}",
         note=f"Differentiated (26) with (13), (16), (24); difference to (27) is zero: {ok}.",
     )
@@ -359,7 +360,7 @@ def check_closed_loop_28() -> CheckResult:
         status=verdict(ok, False),
         statement=r"\dot V = -EI w''_0\dot\theta + s\{\mathbf y^T\tilde{\mathbf p} - k_r|X|s - "
         r"\frac{1}{k_m}(\dot e+\Lambda e) - k_D\hat s - u_r - \varepsilon\} + \dots",
-        result=r"\dot V_{\text{computed}} - \dot V_{(28)} = " + sp.latex(sp.expand(closed - printed)),
+        result=r"\dot V_{\text{computed}} - \dot V_{(28)} = " + _tex(sp.expand(closed - printed)),
         correction=None if ok else r"\text{see result}",
         note=f"Closed loop (2)+(22) substituted into (27); difference to (28) is zero: {ok}.",
     )
@@ -378,8 +379,8 @@ def check_identity_29() -> CheckResult:
         id="identity_29",
         equations=(15, 29),
         status=verdict(ok, False),
-        statement=sp.latex(sp.Eq(lhs, rhs)),
-        result=r"\text{LHS} - \text{RHS}\,\big|_{W\ \text{from (15)}} = " + sp.latex(sp.simplify(diff)),
+        statement=_tex(sp.Eq(lhs, rhs)),
+        result=r"\text{LHS} - \text{RHS}\,\big|_{W\ \text{from (15)}} = " + _tex(sp.simplify(diff)),
         correction=None if ok else r"\text{see result}",
         note=f"With w''_0 eliminated through (15), LHS - RHS of (29) simplifies to zero: {ok}.",
     )
@@ -440,7 +441,7 @@ def check_adaptation_laws_31_33() -> CheckResult:
         result=r"\sigma\Gamma\mathbf y s\big|_{\sigma="
         + sp.latex(r.sigma_solution)
         + "} = "
-        + sp.latex(sp.Matrix(solved).T)
+        + _tex(sp.Matrix(solved).T)
         + "^T",
         correction=None if ok else r"\text{see result}",
         note=(
@@ -450,12 +451,24 @@ def check_adaptation_laws_31_33() -> CheckResult:
     )
 
 
+_e_display = sp.Function("e", real=True)(t)
+
+
+def _tex(expr: sp.Expr, collect_in: tuple[sp.Symbol, ...] = ()) -> str:
+    """LaTeX for display: theta = theta_d + e, time signals without ``(t)``; optionally
+    expanded and collected in ``collect_in``."""
+    shown = expr.subs(theta, theta_d + _e_display).doit()
+    if collect_in:
+        shown = sp.collect(sp.expand(shown), collect_in)
+    return sp.latex(time_signals_as_symbols(shown))
+
+
 def _abbreviate(expr: sp.Expr) -> sp.Expr:
     """Display form (LaTeX only): X, s, z as symbols, time signals without ``(t)``."""
     c = controller_signals()
     Xs, ss, zs = sp.symbols("X s z", real=True)
     out = expr.subs(sp.Abs(c.X), sp.Abs(Xs)).subs(c.X, Xs).subs(c.s, ss).subs(c.z, zs)
-    return time_signals_as_symbols(out)
+    return time_signals_as_symbols(out.subs(theta, theta_d + _e_display).doit())
 
 
 def _nonneg_by_cases(expr: sp.Expr, var: sp.Symbol) -> bool:
@@ -484,7 +497,7 @@ def check_bound_34() -> CheckResult:
         + r",\quad \text{(34)} - \dot V = "
         + sp.latex(sp.Abs(Xs) + Xs)
         + r" \ge 0,\ X = "
-        + sp.latex(time_signals_as_symbols(c.X))
+        + _tex(c.X)
         + r",\ z = \dot e + \Lambda e",
         correction=None if bound_ok else r"\text{see result}",
         note=(
@@ -585,7 +598,9 @@ def check_asymptotic_conclusion() -> CheckResult:
             r"\text{bound} > 0 \text{ for } s \in "
             + sp.latex(reg.s_interval)
             + r" \text{ when } X \ne 0;\ \text{at } s=\hat s=\dot e+\Lambda e=0,\ |X|=X_0:\ "
+            + r"\text{bound} = "
             + sp.latex(reg.bound_at_point)
+            + r" > 0"
             + r";\ \text{exact } \dot V \text{ at a consistent state } = "
             + sp.latex(reg.exact_at_state)
             + r" > 0"
@@ -612,7 +627,8 @@ def check_asymptotic_conclusion() -> CheckResult:
 
 def check_assertion_1() -> CheckResult:
     """Assertion 1: from (24), s_hat -> 0 and s_hat_dot -> 0 give s -> 0 (printed: s -> oo)."""
-    s_, sh, shd = sp.symbols("s s_hat s_hat_dot", real=True)
+    s_ = sp.Symbol("s", real=True)
+    sh, shd = sp.Symbol(r"\hat{s}", real=True), sp.Symbol(r"\dot{\hat{s}}", real=True)
     s_from_24 = sp.solve(sp.Eq(T_f * shd, s_ - sh), s_)[0]
     limit = s_from_24.subs({sh: 0, shd: 0})
     ok = limit == sp.oo
@@ -639,7 +655,7 @@ def check_integral_limit() -> CheckResult:
         equations=(15,),
         status=verdict(ok, lim.has(W) and lim.has(e_I)),
         statement=r"k\Lambda e_I + k_m EI w''_0 \to 0",
-        result=r"s\big|_{e=\dot e=0} = " + sp.latex(lim) + r" \to 0",
-        correction=None if ok else sp.latex(lim) + r" \to 0",
+        result=r"s\big|_{e=\dot e=0} = " + _tex(lim) + r" \to 0",
+        correction=None if ok else _tex(lim) + r" \to 0",
         note="Set e = e_dot = 0 in (15); the relation has a minus sign (possibly an OCR slip).",
     )

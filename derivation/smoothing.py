@@ -26,6 +26,7 @@ from derivation.controller import (
     derive_lyapunov_rate,
     p_f,
 )
+from derivation.errors import DerivationError
 from derivation.result import FAILS, CheckResult, verdict
 
 __all__ = [
@@ -95,7 +96,7 @@ def smoothing_bound() -> SmoothingBound:
 
     Raises
     ------
-    ArithmeticError
+    DerivationError
         If the stationarity condition does not reduce as expected or has no sign change.
     """
     x = _x
@@ -104,25 +105,25 @@ def smoothing_bound() -> SmoothingBound:
     h_expected = (1 + sp.exp(-2 * x)) / 2 - x
     h = sp.simplify((g_prime * sp.cosh(x) ** 2).rewrite(sp.exp))
     if not is_zero(sp.simplify(h - h_expected)):
-        raise ArithmeticError("g'(x) cosh^2(x) did not reduce to (1 + exp(-2x))/2 - x")
+        raise DerivationError("g'(x) cosh^2(x) did not reduce to (1 + exp(-2x))/2 - x")
     h = h_expected
     h_prime = sp.diff(h, x)
     a, b = 0.0, 1.0
     ha, hb = float(h.subs(x, a)), float(h.subs(x, b))
     if not ha > 0 > hb:
-        raise ArithmeticError("no sign change of h on [0, 1]")
+        raise DerivationError("no sign change of h on [0, 1]")
     h_f = sp.lambdify(x, h, modules="mpmath")
     with mpmath.workdps(30):
         root = mpmath.findroot(h_f, (a, b), solver="anderson")
         x_star_numeric = float(root)
     sols = sp.solve(sp.Eq(h, 0), x)
     if len(sols) != 1:
-        raise ArithmeticError("stationarity condition does not have exactly one solution")
+        raise DerivationError("stationarity condition does not have exactly one solution")
     x_star = sols[0]
     # at the root exp(-2x) = 2x - 1, so 1 - tanh x = 2 exp(-2x)/(1 + exp(-2x)) = (2x - 1)/x
     one_minus_tanh = (2 * sp.exp(-2 * x) / (1 + sp.exp(-2 * x))).subs(sp.exp(-2 * x), 2 * x - 1)
     if not is_zero(sp.simplify((1 - sp.tanh(x)).rewrite(sp.exp) - 2 * sp.exp(-2 * x) / (1 + sp.exp(-2 * x)))):
-        raise ArithmeticError("1 - tanh identity failed")
+        raise DerivationError("1 - tanh identity failed")
     maximum = sp.simplify((x * one_minus_tanh).subs(x, x_star))
     g2 = float(sp.diff(g, x, 2).subs(x, x_star_numeric))
     lim = sp.limit(g, x, sp.oo)
@@ -151,9 +152,9 @@ def check_smoothing_constant_37() -> CheckResult:
     reduces = is_zero(middle.subs(s_, gam * x) - gam * sb.g) and is_zero(
         middle.subs(s_, -gam * x) - gam * sb.g
     )
-    lower = bool(sp.simplify(1 - sp.tanh(x)).rewrite(sp.exp).is_nonnegative) or bool(
-        sp.simplify(2 / (sp.exp(2 * x) + 1)).is_positive
-    )
+    # g >= 0 on x >= 0: 1 - tanh x = 2/(e^{2x} + 1) (identity) and the right side is positive
+    tanh_identity = is_zero(sp.simplify((1 - sp.tanh(x)).rewrite(sp.exp) - 2 / (sp.exp(2 * x) + 1)))
+    lower = tanh_identity and bool((2 / (sp.exp(2 * x) + 1)).is_positive)
     decreasing = bool(sp.simplify(sb.h_prime).is_negative)
     unique_max = decreasing and sb.second_derivative < 0 and sb.limit_at_infinity == 0
     numeric_match = abs(float(sb.g.subs(x, sb.x_star_numeric)) - sb.maximum_numeric) < 1e-12
