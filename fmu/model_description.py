@@ -13,7 +13,8 @@ description CasADi wrote; nothing is written per variable by hand:
   string is a product of known SI units);
 * start values are rewritten in round-trip precision (CasADi prints 6 significant digits while
   the binary holds the exact values), states get ``initial="exact"``;
-* the derivative variables get a description, the independent variable a unit and description;
+* the derivative variables get a description and the state's unit per second, the independent
+  variable a unit and description;
 * ``ModelStructure/InitialUnknown`` is rebuilt as the set FMI 3.0 prescribes (outputs, state
   derivatives and any variable with ``initial`` = ``calculated``/``approx``), without a
   ``dependencies`` list, which FMI reads as "may depend on every known" -- always correct;
@@ -35,6 +36,7 @@ __all__ = [
     "DeclaredVariable",
     "LOG_CATEGORIES",
     "declared_variables",
+    "derivative_unit",
     "repair_model_description",
     "si_base_units",
 ]
@@ -73,8 +75,8 @@ def si_base_units(unit: str) -> dict[str, int] | None:
     """Decompose a unit string such as ``"V.s2/rad"`` into SI base-unit exponents.
 
     The grammar is the one used in the parameter tables: factors separated by ``.``, an optional
-    single ``/`` after which every factor is in the denominator, and an integer exponent glued to
-    each symbol (``s2``, ``m-1``).
+    single ``/`` after which every factor is in the denominator (optionally in parentheses,
+    ``1/(m.s)``), and an integer exponent glued to each symbol (``s2``, ``m-1``).
 
     Parameters
     ----------
@@ -90,6 +92,8 @@ def si_base_units(unit: str) -> dict[str, int] | None:
     parts = unit.split("/")
     if len(parts) > 2 or not unit:
         return None
+    if len(parts) == 2 and parts[1].startswith("(") and parts[1].endswith(")"):
+        parts[1] = parts[1][1:-1]
     total = [0] * len(_BASE_ORDER)
     for sign, part in zip((1, -1), parts, strict=False):
         for token in part.split("."):
@@ -100,6 +104,37 @@ def si_base_units(unit: str) -> dict[str, int] | None:
             for i, e in enumerate(_KNOWN_UNITS[match.group(1)]):
                 total[i] += e * power
     return {name: e for name, e in zip(_BASE_ORDER, total, strict=True) if e != 0}
+
+
+def derivative_unit(unit: str) -> str:
+    """Unit of the time derivative of a quantity with unit ``unit`` (``"rad/s"`` -> ``"rad/s2"``).
+
+    Parameters
+    ----------
+    unit : str
+        Unit in the grammar of :func:`si_base_units` (``""`` for dimensionless).
+
+    Returns
+    -------
+    str
+        The unit divided by seconds.
+    """
+    if not unit:
+        return "1/s"
+    if "/" not in unit:
+        return f"{unit}/s"
+    num, den = unit.split("/", 1)
+    wrapped = den.startswith("(") and den.endswith(")")
+    tokens = (den[1:-1] if wrapped else den).split(".")
+    for i, token in enumerate(tokens):
+        match = _FACTOR_TOKEN.match(token)
+        if match and match.group(1) == "s":
+            tokens[i] = f"s{int(match.group(2) or 1) + 1}"
+            break
+    else:
+        tokens.append("s")
+    joined = ".".join(tokens)
+    return f"{num}/({joined})" if len(tokens) > 1 else f"{num}/{joined}"
 
 
 @dataclass(frozen=True)
@@ -212,6 +247,7 @@ def repair_model_description(xml: bytes, *, system: SymbolicSystem, time_name: s
             element.set("description", "Simulation time")
         elif name in derivative_of:
             element.set("description", f"Time derivative of {derivative_of[name]}")
+            element.set("unit", derivative_unit(states[derivative_of[name]].unit))
         else:
             var = table[name]
             if var.unit:

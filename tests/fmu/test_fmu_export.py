@@ -20,7 +20,7 @@ from fmu.archive import read_member, safe_extract
 from fmu.errors import FmuExportError, FmuInputError
 from fmu.export import KINDS, TIME_NAME, export_fmu, export_kind, fmi3_include_dir
 from fmu.guard import GuardEntry, guard_header, patch_wrapper
-from fmu.model_description import si_base_units
+from fmu.model_description import derivative_unit, si_base_units
 from fmu.validate import compare_with_shipped_reference, simulate_fmu_file, validate_fmu_file
 
 
@@ -80,7 +80,18 @@ def test_si_base_units():
     assert si_base_units("V.s2/rad") == {"kg": 1, "m": 2, "s": -1, "A": -1, "rad": -1}
     assert si_base_units("1/m") == {"m": -1}
     assert si_base_units("rad/s2") == {"rad": 1, "s": -2}
+    assert si_base_units("1/(m.s)") == {"m": -1, "s": -1}
     assert si_base_units("furlong") is None
+
+
+def test_derivative_units():
+    assert derivative_unit("rad") == "rad/s"
+    assert derivative_unit("rad/s") == "rad/s2"
+    assert derivative_unit("1/m") == "1/(m.s)"
+    assert derivative_unit("1/(m.s)") == "1/(m.s2)"
+    assert derivative_unit("") == "1/s"
+    assert si_base_units(derivative_unit("V.s2/rad")) == {"kg": 1, "m": 2, "s": -2, "A": -1,
+                                                        "rad": -1}
 
 
 @pytest.mark.parametrize("kind", sorted(KINDS))
