@@ -1,0 +1,20 @@
+"""Exceptions raised by the :mod:`analysis` package.
+
+Both subclass builtins (through :class:`flexdesign.errors.ParameterError`, a ``ValueError``), so a
+caller that already catches the core's parameter errors - the CLI maps them to exit code 2 - catches
+these too.  Messages name the offending option and the rule it broke.
+"""
+
+from __future__ import annotations
+
+from flexdesign.errors import ParameterError as _CoreParameterError
+
+__all__ = ["AnalysisInputError", "OperatingPointError"]
+
+
+class AnalysisInputError(_CoreParameterError):
+    """An option of an analysis function is invalid (unknown name, out-of-range value, bad grid)."""
+
+
+class OperatingPointError(_CoreParameterError):
+    """No consistent operating point exists for the requested name and parameter set."""

@@ -1,0 +1,599 @@
+"""Linearised plant, controller and loop at stated operating points (CasADi Jacobians).
+
+The expressions linearised are the ones the simulation runs: :func:`flexdesign.closedloop.plant_system`
+and :func:`flexdesign.closedloop.controller_system`.  Their Jacobians with respect to state and input
+are built once per model structure (CasADi ``Function`` with the parameters as an input) and evaluated
+at an operating point with the system's nominal parameter vector ``p0`` (optionally with named entries
+replaced), so gain sweeps never rebuild anything.
+
+Operating points
+----------------
+``"dwell"``
+    Middle of the first dwell: theta_d = R, theta_d_dot = theta_d_ddot = 0, hub at rest on the
+    reference, link undeformed, e = e_I = s = s_hat = 0, u = 0.
+``"peak_velocity"``
+    Middle of the first move, t = t_m / 2: theta_d = R / 2, theta_d_dot = 15 R / (8 t_m) (its
+    maximum), theta_d_ddot = 0.  With zero hub acceleration the link is undeformed, so the hub
+    tracking the reference exactly is an equilibrium of the error dynamics; u equals the friction
+    torque.  The reference is frozen at that instant (frozen-time linearisation).
+
+Treatment of the non-smooth terms
+---------------------------------
+Plant friction (Karnopp stick logic, :func:`flexdesign.friction.karnopp_friction`):
+
+- ``friction="sliding"`` (default at the dwell): the Jacobian of the sliding branch (8).  CasADi
+  differentiates ``sign`` to 0, so at v = 0 only the viscous slope F_V remains: the hub is free and
+  viscously damped, "sliding through zero".  This is the small-signal model of a hub that is just
+  breaking away and the least damped one, hence the one used for margins.  It is obtained by
+  evaluating the unchanged expressions with the stick band v_stick = 0 (a linearisation device only).
+- ``friction="stuck"`` (dwell only): the Jacobian of the branch the model actually takes at rest.  The
+  hub is locked (its velocity decays with t_stick, the voltage has no effect on it), so the loop is
+  open: no crossover, no margins, flexible modes clamped.
+- At the peak velocity |theta_dot| >> v_stick, the sliding branch applies by itself and is smooth: slope
+  F_V plus the Stribeck slope -2 F_SC v / v_s^2 exp(-(v/v_s)^2) (negligible at 1.47 rad/s).
+- The LuGre model is linearised as it stands (at rest: presliding spring sigma_0, z = 0; moving: the
+  bristle state at its steady value z = g(v) sgn(v) / sigma_0).
+
+Controller (22): the Jacobian at the point.  K_r tanh(s / gamma_1) at s = 0 contributes the slope
+K_r / gamma_1 on s (the small-signal, i.e. largest, gain of the robust term).  The coupling term
+k_r |M_0 (theta_d_dot - Lambda e)| s has |X| s with X = 0 and s = 0 at both points, so its Jacobian is
+zero (CasADi differentiates |X| to sgn(X) = 0 at X = 0).
+
+Adaptation: frozen-estimate linearisation.  The adaptation states are removed (Gamma is irrelevant
+once p_hat is constant) and the estimates are frozen at ``estimates``: by default the true plant values
+(converged adaptation).  At the dwell, the dry-friction estimates F_C_hat and F_SC_hat are frozen at 0
+instead: the compensation F_C_hat tanh(theta_dot / gamma_2) has the slope (F_C_hat + F_SC_hat) /
+gamma_2 (620 V.s/rad for the paper's values) at rest, and it faces the plant's own dry friction, whose
+small-signal slope the "sliding" model drops.  The pair F_C (sgn v - tanh(v / gamma_2)) is passive
+(same sign as v), so dropping both sides is the conservative choice; keeping only the compensator side
+would predict a violent instability that the plant's relay prevents.
+
+Strain feedback: ``strain_feedback=False`` disconnects the strain gauge from the controller (the
+controller's w0pp and w0pp_dot inputs are cut), i.e. removes k_m EI w''(0) from s (15), k_m EI
+w''_dot(0) from theta_r_ddot (18) and the feed-forward EI_hat w''(0) from y^T p_hat.  The joint gains,
+including 1 / k_m in (22), are unchanged.  This is "the same controller without its strain gauge".
+
+Sign convention of the loop: the loop is broken at the plant input; ``loop`` is L = -K P with P the
+plant from voltage to the four measured signals and K the controller from the measurements to the
+voltage, so the closed loop is the negative unit feedback of L and 1 + L is the return difference.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import control as ct
+import numpy as np
+
+from flexdesign.closedloop import controller_system, plant_system
+from flexdesign.controller import ESTIMATES
+from flexdesign.params import ParameterSet
+from flexdesign.plant import Plant, build_plant
+from flexdesign.sensors import measure, sensor_state_variables
+from flexdesign.system import SymbolicSystem
+from flexdesign.trajectory import reference
+
+from .errors import AnalysisInputError, OperatingPointError
+
+__all__ = [
+    "POINTS",
+    "MEASUREMENTS",
+    "REFERENCES",
+    "OperatingPoint",
+    "LinearModel",
+    "SampledModel",
+    "operating_point",
+    "linearise",
+    "discretise",
+    "sensor_model",
+]
+
+#: Names of the operating points.
+POINTS = ("dwell", "peak_velocity")
+#: Controller inputs fed by the sensors.
+MEASUREMENTS = ("theta", "theta_dot", "w0pp", "w0pp_dot")
+#: Controller inputs fed by the reference trajectory.
+REFERENCES = ("theta_d", "theta_d_dot", "theta_d_ddot")
+_NOISE = ("n_theta", "n_w0pp")
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """Where a linearisation is taken.
+
+    Attributes
+    ----------
+    name : str
+        ``"dwell"`` or ``"peak_velocity"``.
+    description : str
+        One line saying what the point is.
+    time : float
+        Time on the reference trajectory, s.
+    theta_d, theta_d_dot, theta_d_ddot : float
+        Reference at that time (rad, rad/s, rad/s2).
+    friction : str
+        Friction treatment, ``"sliding"`` or ``"stuck"`` (see module docstring).
+    estimates : tuple of (str, float)
+        Frozen parameter estimates p_hat.
+    plant_state : tuple of float
+        Plant state at the point (order of the plant's state table).
+    voltage : float
+        Plant input that holds the point (hub acceleration zero), V.
+    controller_voltage : float
+        Voltage the controller outputs at the point, V; equal to ``voltage`` up to the smoothing of
+        sgn (a consistency check of the point).
+    """
+
+    name: str
+    description: str
+    time: float
+    theta_d: float
+    theta_d_dot: float
+    theta_d_ddot: float
+    friction: str
+    estimates: tuple[tuple[str, float], ...]
+    plant_state: tuple[float, ...]
+    voltage: float
+    controller_voltage: float
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """Continuous-time linearisation at one operating point.
+
+    Attributes
+    ----------
+    point : OperatingPoint
+        The operating point.
+    plant : control.StateSpace
+        Inputs ``u``, ``tau_d``; outputs theta, theta_dot, w0pp, w0pp_dot, w_tip; plant states.
+    controller : control.StateSpace
+        Inputs :data:`MEASUREMENTS` + :data:`REFERENCES`; outputs ``u``, ``s``, ``e``; states
+        ``x_e_I``, ``x_s_hat`` (estimates frozen).
+    loop : control.StateSpace
+        L = -K P broken at the plant input (input ``u``, output ``u_return``).
+    closed_loop : control.StateSpace
+        Inputs :data:`REFERENCES` + ``tau_d``; outputs plant outputs + ``u``, ``s``, ``e``.
+    params : ParameterSet
+        Parameter set the model was built from.
+    values : tuple of (str, float)
+        Plant and controller parameter values used (overrides applied).
+    modes : int
+        Number of assumed modes.
+    controller_name : str
+        Controller variant.
+    strain_feedback : bool
+        False when the strain gauge is disconnected from the controller.
+    modal_frequencies_hz : tuple of float
+        Clamped-hub natural frequencies of the N modes (at the values used).
+    """
+
+    point: OperatingPoint
+    plant: ct.StateSpace
+    controller: ct.StateSpace
+    loop: ct.StateSpace
+    closed_loop: ct.StateSpace
+    params: ParameterSet
+    values: tuple[tuple[str, float], ...]
+    modes: int
+    controller_name: str
+    strain_feedback: bool
+    modal_frequencies_hz: tuple[float, ...]
+
+    def value(self, name: str) -> float:
+        """Value of a plant or controller parameter used in this model."""
+        return dict(self.values)[name]
+
+
+@dataclass(frozen=True)
+class SampledModel:
+    """Sampled-data loop: ZOH plant, sensors, forward-Euler controller, computation delay.
+
+    Attributes
+    ----------
+    open_loop : control.StateSpace
+        Discrete system broken at the plant input: inputs ``u`` (plant voltage) and the noise
+        ``n_theta`` (encoder quantisation, rad), ``n_w0pp`` (strain gauge, 1/m); outputs ``u_ctrl``
+        (the voltage the delay chain applies) and the plant outputs.
+    loop : control.StateSpace
+        SISO L(z) = -(u -> u_ctrl), same sign convention as :attr:`LinearModel.loop`.
+    closed_loop : control.StateSpace
+        Loop closed (u = u_ctrl); inputs the two noise signals, outputs ``u_ctrl`` and plant outputs.
+    period : float
+        Sampling period h, s.
+    delay_samples : int
+        Computation delay in samples.
+    ideal : bool
+        True when the controller sees exact theta, theta_dot, w0pp, w0pp_dot.
+    """
+
+    open_loop: ct.StateSpace
+    loop: ct.StateSpace
+    closed_loop: ct.StateSpace
+    period: float
+    delay_samples: int
+    ideal: bool
+
+
+@dataclass(frozen=True)
+class _Functions:
+    plant: Plant
+    plant_system: SymbolicSystem
+    controller_system: SymbolicSystem
+    plant_jac: ca.Function
+    controller_jac: ca.Function
+
+
+@lru_cache(maxsize=32)
+def _functions(params: ParameterSet, modes: int | None, controller: str) -> _Functions:
+    plant = build_plant(params, modes=modes)
+    ps = plant_system(params, plant=plant)
+    cs = controller_system(params, controller=controller)
+    pj = ca.Function("plant_jac", [ps.x, ps.u, ps.p],
+                     [ps.ode, ps.output, ca.jacobian(ps.ode, ps.x), ca.jacobian(ps.ode, ps.u),
+                      ca.jacobian(ps.output, ps.x), ca.jacobian(ps.output, ps.u)])
+    cj = ca.Function("controller_jac", [cs.x, cs.u, cs.p],
+                     [cs.output, ca.jacobian(cs.ode, cs.x), ca.jacobian(cs.ode, cs.u),
+                      ca.jacobian(cs.output, cs.x), ca.jacobian(cs.output, cs.u)])
+    return _Functions(plant, ps, cs, pj, cj)
+
+
+def _parameter_vectors(f: _Functions, overrides: Mapping[str, float] | None
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    pp, pc = f.plant_system.p0.copy(), f.controller_system.p0.copy()
+    pnames = [v.name for v in f.plant_system.parameters]
+    cnames = [v.name for v in f.controller_system.parameters]
+    for key, value in (overrides or {}).items():
+        tables = [(pnames, pp, f.plant_system.parameters), (cnames, pc, f.controller_system.parameters)]
+        hit = [(names, vec, table) for names, vec, table in tables if key in names]
+        if not hit:
+            raise AnalysisInputError(f"overrides: unknown parameter {key!r} (plant: {', '.join(pnames)}; "
+                                     f"controller: {', '.join(cnames)})")
+        for names, vec, table in hit:
+            var = table[names.index(key)]
+            if isinstance(value, bool) or not isinstance(value, int | float) \
+                    or not var.admits(float(value)):
+                raise AnalysisInputError(f"overrides.{key}: {value!r} is outside the admissible range "
+                                         f"of {var.description}")
+            vec[names.index(key)] = float(value)
+    return pp, pc
+
+
+def _newton(fun, x0: float, *, iterations: int = 30) -> float:
+    """Scalar Newton iteration on a CasADi function returning (residual, slope)."""
+    x = x0
+    for _ in range(iterations):
+        r, d = (float(v) for v in fun(x))
+        if abs(r) < 1e-13:
+            break
+        if d == 0.0:
+            break
+        x -= r / d
+    return x
+
+
+def operating_point(params: ParameterSet, name: str, *, friction: str | None = None,
+                    estimates: str | Mapping[str, float] = "true", modes: int | None = None,
+                    controller: str = "adaptive",
+                    overrides: Mapping[str, float] | None = None) -> OperatingPoint:
+    """Compute an operating point (see the module docstring).
+
+    Parameters
+    ----------
+    params : ParameterSet
+        Parameter set.
+    name : {"dwell", "peak_velocity"}
+        Which point.
+    friction : {"sliding", "stuck"}, optional
+        Friction treatment; default "sliding".  "stuck" is only defined at the dwell.
+    estimates : "true", "zero" or mapping
+        Frozen estimates: the true plant values (F_C_hat = F_SC_hat = 0 at the dwell), all zero, or
+        explicit values by name (J_h, EI, F_C, F_SC, F_V; missing names take the "true" choice).
+    modes, controller, overrides
+        As in :func:`linearise`.
+
+    Raises
+    ------
+    AnalysisInputError
+        Unknown point, friction treatment or estimate name.
+    OperatingPointError
+        The point cannot be held (e.g. the friction torque exceeds the voltage saturation).
+    """
+    if name not in POINTS:
+        raise AnalysisInputError(f"point: {name!r} is not one of {', '.join(POINTS)}")
+    friction = "sliding" if friction is None else friction
+    if friction not in ("sliding", "stuck"):
+        raise AnalysisInputError(f"friction: {friction!r} is not one of sliding, stuck")
+    if friction == "stuck" and name != "dwell":
+        raise AnalysisInputError("friction: 'stuck' is only defined at the dwell (hub at rest)")
+    f = _functions(params, modes, controller)
+    pp, pc = _parameter_vectors(f, overrides)
+    traj = params.trajectory
+    if name == "dwell":
+        t = traj.t_m + 0.5 * (traj.t_f - traj.t_m)
+        desc = "middle of the first dwell: hub at rest at theta_d = R"
+    else:
+        t = 0.5 * traj.t_m
+        desc = "middle of the first move: theta_d_dot at its maximum, theta_d_ddot = 0"
+    th, thd, thdd = (float(v[0]) for v in reference(traj, np.array([t])))
+    pp = _friction_vector(f, pp, friction)
+    true = dict(zip([v.name for v in f.plant_system.parameters], pp, strict=True))
+    est = {n: float(true[n]) for n in ESTIMATES}
+    if name == "dwell":
+        est["F_C"] = est["F_SC"] = 0.0
+    if isinstance(estimates, str):
+        if estimates == "zero":
+            est = dict.fromkeys(ESTIMATES, 0.0)
+        elif estimates != "true":
+            raise AnalysisInputError(f"estimates: {estimates!r} is not one of true, zero or a mapping")
+    else:
+        for key, value in estimates.items():
+            if key not in ESTIMATES:
+                raise AnalysisInputError(f"estimates: unknown estimate {key!r} (one of "
+                                         f"{', '.join(ESTIMATES)})")
+            est[key] = float(value)
+    n = f.plant.n_modes
+    nx = len(f.plant_system.states)
+    x = np.zeros(nx)
+    x[0], x[n + 1] = th, thd
+    # extra states (LuGre bristles): solve their derivative = 0 one by one
+    for i in range(2 * n + 2, nx):
+        xi = ca.SX.sym("xi")
+        xs = ca.vertcat(*[xi if j == i else x[j] for j in range(nx)])
+        ode = f.plant_jac(xs, ca.DM([0.0, 0.0]), pp)[0][i]
+        fun = ca.Function("r", [xi], [ode, ca.jacobian(ode, xi)])
+        x[i] = _newton(fun, 0.0)
+    u = ca.SX.sym("u")
+    acc = f.plant_jac(x, ca.vertcat(u, 0.0), pp)[0][n + 1]
+    u0 = _newton(ca.Function("acc", [u], [acc, ca.jacobian(acc, u)]), 0.0)
+    residual = float(f.plant_jac(x, [u0, 0.0], pp)[0][n + 1])
+    if abs(residual) > 1e-8 * max(1.0, abs(thd)):
+        raise OperatingPointError(f"point {name}: no voltage holds the hub acceleration at zero "
+                                  f"(residual {residual:.3g} rad/s2; voltage saturation?)")
+    xc = _controller_state(f, est)
+    m = np.array([th, thd, 0.0, 0.0, th, thd, thdd])
+    uc = float(f.controller_jac(xc, m, pc)[0][0])
+    return OperatingPoint(name=name, description=desc, time=float(t), theta_d=th, theta_d_dot=thd,
+                          theta_d_ddot=thdd, friction=friction, estimates=tuple(est.items()),
+                          plant_state=tuple(float(v) for v in x), voltage=float(u0),
+                          controller_voltage=uc)
+
+
+def _friction_vector(f: _Functions, pp: np.ndarray, friction: str) -> np.ndarray:
+    names = [v.name for v in f.plant_system.parameters]
+    if friction == "sliding" and "v_stick" in names:
+        pp = pp.copy()
+        pp[names.index("v_stick")] = 0.0  # selects the sliding branch (8) at v = 0
+    return pp
+
+
+def _controller_state(f: _Functions, est: Mapping[str, float]) -> np.ndarray:
+    names = [v.name for v in f.controller_system.states]
+    xc = np.zeros(len(names))
+    for key, value in est.items():
+        xc[names.index(f"x_{key}_hat")] = value
+    return xc
+
+
+def _ss(a, b, c, d, *, states, inputs, outputs, dt=0, name=None) -> ct.StateSpace:
+    return ct.ss(np.atleast_2d(a), np.atleast_2d(b), np.atleast_2d(c), np.atleast_2d(d), dt,
+                 states=list(states), inputs=list(inputs), outputs=list(outputs), name=name)
+
+
+def linearise(params: ParameterSet, *, point: str = "dwell", controller: str = "adaptive",
+              modes: int | None = None, friction: str | None = None,
+              estimates: str | Mapping[str, float] = "true", strain_feedback: bool = True,
+              overrides: Mapping[str, float] | None = None) -> LinearModel:
+    """Linearise plant, controller and loop at an operating point.
+
+    Parameters
+    ----------
+    params : ParameterSet
+        Parameter set (structure, nominal values).
+    point : {"dwell", "peak_velocity"}
+        Operating point (module docstring).
+    controller : str
+        Controller variant (:data:`flexdesign.controller.CONTROLLERS`).
+    modes : int, optional
+        Number of assumed modes N (default ``params.link.modes``).
+    friction : {"sliding", "stuck"}, optional
+        Friction treatment at the dwell (default "sliding").
+    estimates : "true", "zero" or mapping
+        Frozen parameter estimates (see :func:`operating_point`).
+    strain_feedback : bool
+        False: the strain gauge is disconnected from the controller (module docstring).
+    overrides : mapping, optional
+        Plant or controller parameter values by name (e.g. ``{"k_m": 0.5}``), checked against
+        their admissible ranges; no model is rebuilt.
+
+    Returns
+    -------
+    LinearModel
+    """
+    f = _functions(params, modes, controller)
+    op = operating_point(params, point, friction=friction, estimates=estimates, modes=modes,
+                         controller=controller, overrides=overrides)
+    pp, pc = _parameter_vectors(f, overrides)
+    pp = _friction_vector(f, pp, op.friction)
+    ps, cs = f.plant_system, f.controller_system
+    _, _, a, b, c, d = (np.array(v) for v in f.plant_jac(np.array(op.plant_state),
+                                                         [op.voltage, 0.0], pp))
+    plant = _ss(a, b, c, d, states=[v.name for v in ps.states], inputs=[v.name for v in ps.inputs],
+                outputs=[v.name for v in ps.outputs], name="plant")
+    xc = _controller_state(f, dict(op.estimates))
+    m = np.array([op.theta_d, op.theta_d_dot, 0.0, 0.0, op.theta_d, op.theta_d_dot, op.theta_d_ddot])
+    _, ac, bc, cc, dc = (np.array(v) for v in f.controller_jac(xc, m, pc))
+    keep = [i for i, v in enumerate(cs.states) if v.name in ("x_e_I", "x_s_hat")]
+    ac, bc, cc = ac[np.ix_(keep, keep)], bc[keep, :], cc[:, keep]
+    cin = [v.name for v in cs.inputs]
+    if not strain_feedback:
+        for sig in ("w0pp", "w0pp_dot"):
+            bc[:, cin.index(sig)] = 0.0
+            dc[:, cin.index(sig)] = 0.0
+    ctrl = _ss(ac, bc, cc, dc, states=[cs.states[i].name for i in keep], inputs=cin,
+               outputs=[v.name for v in cs.outputs], name="controller")
+    # loop broken at the plant input: L = -K P
+    iy = [[v.name for v in ps.outputs].index(s) for s in MEASUREMENTS]
+    im = [cin.index(s) for s in MEASUREMENTS]
+    ap, bu, cy = a, b[:, [0]], c[iy, :]
+    km_c, km_d = cc[[0], :], dc[np.ix_([0], im)]
+    nl_p, nl_c = ap.shape[0], ac.shape[0]
+    a_l = np.block([[ap, np.zeros((nl_p, nl_c))], [bc[:, im] @ cy, ac]])
+    b_l = np.vstack([bu, np.zeros((nl_c, 1))])
+    c_l = -np.hstack([km_d @ cy, km_c])
+    states = [v.name for v in ps.states] + [cs.states[i].name for i in keep]
+    loop = _ss(a_l, b_l, c_l, np.zeros((1, 1)), states=states, inputs=["u"], outputs=["u_return"],
+               name="loop")
+    closed = ct.interconnect([plant, ctrl], inputs=list(REFERENCES) + ["tau_d"],
+                             outputs=[v.name for v in ps.outputs] + ["u", "s", "e"],
+                             states=states, name="closed_loop")
+    closed = ct.ss(closed)
+    values = tuple(zip([v.name for v in ps.parameters], (float(v) for v in pp), strict=True)) + \
+        tuple(zip([v.name for v in cs.parameters], (float(v) for v in pc), strict=True))
+    vals = dict(values)
+    freqs = f.plant.modal_frequencies_hz({k: vals[k] for k in ("EI", "rho", "l")})
+    return LinearModel(point=op, plant=plant, controller=ctrl, loop=loop, closed_loop=closed,
+                       params=params, values=values, modes=f.plant.n_modes,
+                       controller_name=controller, strain_feedback=bool(strain_feedback),
+                       modal_frequencies_hz=tuple(float(v) for v in freqs))
+
+
+def sensor_model(params: ParameterSet) -> ct.StateSpace:
+    """Linear discrete model of the sensors of :func:`flexdesign.sensors.measure`.
+
+    Obtained from the Jacobian of ``measure`` with respect to the strain channel, which is linear;
+    the encoder channel uses the same estimator (backward difference + first-order low-pass) on the
+    quantised angle, and the quantiser is modelled as the identity plus additive noise ``n_theta``
+    (uniform, variance Delta^2 / 12).
+
+    Returns
+    -------
+    control.StateSpace
+        States ``x_theta_m_prev``, ``x_w0pp_m_prev``, ``x_theta_dot_est``, ``x_w0pp_dot_est``; inputs
+        theta, w0pp (true signals at the sample), ``n_theta``, ``n_w0pp``; outputs ``theta_m``,
+        ``theta_dot_m``, ``w0pp_m``, ``w0pp_dot_m`` (what the controller sees).
+    """
+    sp = params.sensors
+    w, xs = ca.SX.sym("w"), ca.SX.sym("xs", 4)
+    meas, xs_next = measure(ca.SX(0.0), w, ca.SX(0.0), xs, sensors=sp)
+    out = ca.vertcat(meas.w0pp, meas.w0pp_dot)
+    nxt = ca.vertcat(xs_next[1], xs_next[3])
+    xch = ca.vertcat(xs[1], xs[3])
+    jac = ca.Function("sensor_jac", [w, xs], [ca.jacobian(nxt, xch), ca.jacobian(nxt, w),
+                                              ca.jacobian(out, xch), ca.jacobian(out, w)])
+    a1, b1, c1, d1 = (np.array(v) for v in jac(0.0, np.zeros(4)))
+    # state order [prev_theta, prev_w, theta_dot_est, w_dot_est]; channel order (prev, est)
+    a, b, c, d = np.zeros((4, 4)), np.zeros((4, 4)), np.zeros((4, 4)), np.zeros((4, 4))
+    for ch, (ip, ie) in enumerate(((0, 2), (1, 3))):
+        idx = [ip, ie]
+        a[np.ix_(idx, idx)] = a1
+        b[idx, ch] = b1[:, 0]
+        b[idx, ch + 2] = b1[:, 0]
+        rows = [2 * ch, 2 * ch + 1]  # outputs: value, rate
+        c[np.ix_(rows, idx)] = c1
+        d[rows, ch] = d1[:, 0]
+        d[rows, ch + 2] = d1[:, 0]
+    return _ss(a, b, c, d, states=[v.name for v in sensor_state_variables()],
+               inputs=["theta", "w0pp", *_NOISE],
+               outputs=["theta_m", "theta_dot_m", "w0pp_m", "w0pp_dot_m"], dt=sp.period,
+               name="sensors")
+
+
+def discretise(model: LinearModel, *, delay_samples: int = 1, ideal: bool = False) -> SampledModel:
+    """Sampled-data version of a linear model: what the 1 kHz digital loop does.
+
+    The plant is discretised exactly with a zero-order hold (``control.sample_system``, method
+    ``"zoh"``); the controller is integrated with the forward-Euler rule over one period, as
+    :func:`flexdesign.closedloop.sampled_loop` does; the sensors are :func:`sensor_model` (or exact
+    samples with ``ideal=True``); ``delay_samples`` samples of computation delay sit between the
+    controller and the hold (the core's sampled simulation has none: ``delay_samples=0`` matches it).
+
+    Parameters
+    ----------
+    model : LinearModel
+        Continuous-time linearisation.
+    delay_samples : int
+        Computation delay, samples (>= 0).
+    ideal : bool
+        Exact measurements instead of the sensor model.
+    """
+    if isinstance(delay_samples, bool) or not isinstance(delay_samples, int) or delay_samples < 0:
+        raise AnalysisInputError(f"delay_samples: must be an integer >= 0, got {delay_samples!r}")
+    h = model.params.sensors.period
+    p = model.plant
+    pd = ct.sample_system(p, h, method="zoh")
+    ap, bp, cp = pd.A, pd.B[:, [0]], pd.C
+    pout = list(p.output_labels)
+    cin = list(model.controller.input_labels)
+    im = [cin.index(s) for s in MEASUREMENTS]
+    ac, bc, cc, dc = (model.controller.A, model.controller.B[:, im], model.controller.C[[0], :],
+                      model.controller.D[np.ix_([0], im)])
+    acd, bcd = np.eye(ac.shape[0]) + h * ac, h * bc
+    npl, nc = ap.shape[0], ac.shape[0]
+    if ideal:
+        ns = 0
+        cm = cp[[pout.index(s) for s in MEASUREMENTS], :]       # m = cm xp
+        gm = np.zeros((4, 2))                                    # m += gm n
+        as_, bs_p, bs_n = np.zeros((0, 0)), np.zeros((0, npl)), np.zeros((0, 2))
+        cs_ = np.zeros((4, 0))
+    else:
+        s = sensor_model(model.params)
+        ns = 4
+        cy = cp[[pout.index("theta"), pout.index("w0pp")], :]
+        as_, bs_p, bs_n = s.A, s.B[:, :2] @ cy, s.B[:, 2:]
+        cs_, cm, gm = s.C, s.D[:, :2] @ cy, s.D[:, 2:]
+    nd = delay_samples
+    n = npl + ns + nc + nd
+    A = np.zeros((n, n))
+    Bu = np.zeros((n, 1))
+    Bn = np.zeros((n, 2))
+    ip, is_, ic = (slice(0, npl), slice(npl, npl + ns), slice(npl + ns, npl + ns + nc))
+    A[ip, ip] = ap
+    Bu[ip, :] = bp
+    A[is_, ip] = bs_p
+    A[is_, is_] = as_
+    Bn[is_, :] = bs_n
+    # controller sees m = cs xs + cm xp + gm n
+    A[ic, ip] = bcd @ cm
+    A[ic, is_] = bcd @ cs_
+    A[ic, ic] = acd
+    Bn[ic, :] = bcd @ gm
+    uc_row = np.zeros((1, n))
+    uc_row[:, ip] = dc @ cm
+    uc_row[:, is_] = dc @ cs_
+    uc_row[:, ic] = cc
+    uc_d = dc @ gm
+    if nd:
+        A[npl + ns + nc, :] += uc_row[0]
+        Bn[npl + ns + nc, :] += uc_d[0]
+        for j in range(1, nd):
+            A[npl + ns + nc + j, npl + ns + nc + j - 1] = 1.0
+        out_row = np.zeros((1, n))
+        out_row[0, n - 1] = 1.0
+        out_d = np.zeros((1, 2))
+    else:
+        out_row, out_d = uc_row, uc_d
+    cpl = np.hstack([cp, np.zeros((cp.shape[0], n - npl))])
+    C = np.vstack([out_row, cpl])
+    D = np.vstack([np.hstack([np.zeros((1, 1)), out_d]), np.zeros((cp.shape[0], 3))])
+    states = list(p.state_labels)
+    if not ideal:
+        states += [v.name for v in sensor_state_variables()]
+    states += list(model.controller.state_labels) + [f"x_u_delay_{j + 1}" for j in range(nd)]
+    B = np.hstack([Bu, Bn])
+    open_loop = _ss(A, B, C, D, states=states, inputs=["u", *_NOISE], outputs=["u_ctrl", *pout],
+                    dt=h, name="sampled_open_loop")
+    loop = _ss(A, Bu, -out_row, np.zeros((1, 1)), states=states, inputs=["u"], outputs=["u_return"],
+               dt=h, name="sampled_loop")
+    # close u = u_ctrl (no feedthrough from u to u_ctrl: the plant outputs depend on the state only)
+    a_cl = A + Bu @ out_row
+    b_cl = Bn + Bu @ out_d
+    c_cl = C + D[:, [0]] @ out_row
+    d_cl = D[:, 1:] + D[:, [0]] @ out_d
+    closed = _ss(a_cl, b_cl, c_cl, d_cl, states=states, inputs=list(_NOISE),
+                 outputs=["u_ctrl", *pout], dt=h, name="sampled_closed_loop")
+    return SampledModel(open_loop=open_loop, loop=loop, closed_loop=closed, period=h,
+                        delay_samples=nd, ideal=bool(ideal))

@@ -1,0 +1,337 @@
+"""The report of ``flexdesign analyze``: plots and ``analysis.json``.
+
+:func:`analysis_data` computes everything (a plain, JSON-ready dict); :func:`write_analysis` writes
+the plots (PNG, matplotlib's Agg backend) and the JSON into a folder.  Every file is written whole: to
+a temporary name in the same folder, then renamed over the target (``os.replace``), so an interrupted
+run never leaves a half-written file.  NaN and infinities are written as ``null``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexdesign.params import ParameterSet
+
+from .check import check_stability
+from .filter import FilterAnalysis, analyse_filter, filter_bode_plot
+from .gainmap import GainMap, gain_map, gain_map_plot
+from .linearize import POINTS, discretise
+from .margins import (
+    LoopAnalysis,
+    PointAnalysis,
+    analyse_point,
+    loop_bode_plot,
+    pole_map_plot,
+    root_locus_km,
+    root_locus_plot,
+)
+from .noise import NoiseComparison, compare_noise
+from .spillover import SpilloverRow, spillover, spillover_plot
+
+__all__ = ["SCHEMA", "analysis_data", "write_analysis", "to_jsonable"]
+
+#: Identifier of the layout of ``analysis.json``.
+SCHEMA = "flexdesign.analysis/1"
+_DELAY = 1
+
+
+def to_jsonable(value: Any) -> Any:
+    """Convert numbers, complex numbers (as [re, im]), arrays and containers to JSON-safe data.
+
+    Non-finite floats become None.
+    """
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, int | np.integer):
+        return int(value)
+    if isinstance(value, complex | np.complexfloating):
+        return [to_jsonable(float(value.real)), to_jsonable(float(value.imag))]
+    if isinstance(value, float | np.floating):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    return value
+
+
+def _poles(p) -> list:
+    return [[float(np.real(x)), float(np.imag(x))] for x in sorted(p, key=lambda c: (c.real, c.imag))]
+
+
+def _loop_json(la: LoopAnalysis) -> dict[str, Any]:
+    m = la.margins
+    out = {
+        "closed_loop_poles": _poles(la.poles),
+        "pole_plane": "z" if la.dt else "s",
+        "stable": la.stability.stable,
+        "marginal": la.stability.marginal,
+        "max_real_part": la.stability.max_real_part,
+        "least_damped_pole": la.stability.least_damped,
+        "least_damping": la.stability.least_damping,
+        "mode_damping": [{"mode": mp.mode, "frequency_hz": mp.frequency_hz, "damping": mp.damping,
+                          "open_loop_frequency_hz": mp.open_loop_frequency_hz} for mp in la.modes],
+        "gain_margin_db": m.gain_margin_db,
+        "phase_margin_deg": m.phase_margin_deg,
+        "delay_margin_s": m.delay_margin_s,
+        "peak_sensitivity": m.peak_sensitivity,
+        "peak_sensitivity_db": 20 * math.log10(m.peak_sensitivity) if m.peak_sensitivity > 0 else None,
+        "gain_crossovers_hz": [w / (2 * math.pi) for w in m.gain_crossovers_rad_s],
+        "phase_crossovers_hz": [w / (2 * math.pi) for w in m.phase_crossovers_rad_s],
+    }
+    if la.dt:
+        out["max_abs_z"] = la.stability.max_abs_z
+        out["sample_period_s"] = la.dt
+        out["delay_samples"] = la.delay_samples
+    return out
+
+
+def _point_json(pa: PointAnalysis) -> dict[str, Any]:
+    op = pa.model.point
+    cont = _loop_json(pa.loop("continuous"))
+    out = {"name": op.name, "description": op.description, "time_s": op.time,
+           "theta_d_rad": op.theta_d, "theta_d_dot_rad_s": op.theta_d_dot,
+           "friction_treatment": op.friction, "frozen_estimates": dict(op.estimates),
+           "voltage_V": op.voltage, "controller_voltage_V": op.controller_voltage}
+    out.update(cont)
+    out["without_strain_feedback"] = _loop_json(pa.loop("continuous_no_strain"))
+    out["mode_damping_without_strain_feedback"] = out["without_strain_feedback"]["mode_damping"]
+    out["sampled"] = _loop_json(pa.loop("sampled"))
+    out["sampled_no_delay"] = _loop_json(pa.loop("sampled_no_delay"))
+    return out
+
+
+def _filter_json(fa: FilterAnalysis) -> dict[str, Any]:
+    return {"time_constant_s": fa.time_constant_s, "bandwidth_hz": fa.bandwidth_hz,
+            "bandwidth_closed_form_hz": fa.bandwidth_closed_form_hz,
+            "modal_frequencies_hz": [m.frequency_hz for m in fa.modes],
+            "attenuation_db": [m.attenuation_db for m in fa.modes],
+            "phase_deg": [m.phase_deg for m in fa.modes],
+            "modes": [{"mode": m.mode, "frequency_hz": m.frequency_hz,
+                       "attenuation_db": m.attenuation_db, "phase_deg": m.phase_deg}
+                      for m in fa.modes]}
+
+
+def _spill_json(rows: tuple[SpilloverRow, ...]) -> list[dict[str, Any]]:
+    return [{"modes": r.modes, "highest_mode_hz": r.highest_mode_hz, "stable": r.stable,
+             "max_real_part": r.max_real_part, "least_damped_pole": r.least_damped_pole,
+             "least_damping": r.least_damping, "sampled_stable": r.sampled_stable,
+             "sampled_max_abs_z": r.sampled_max_abs_z,
+             "sampled_least_damped_pole": r.sampled_least_damped_pole,
+             "sampled_least_damping": r.sampled_least_damping, "delay_samples": r.delay_samples}
+            for r in rows]
+
+
+def _noise_json(nc: NoiseComparison, dwell: NoiseComparison | None) -> dict[str, Any]:
+    def block(c: NoiseComparison) -> dict[str, Any]:
+        return {"point": c.point,
+                "predicted_rms_V": {k: v.rms_V for k, v in c.predicted.items()},
+                "predicted_encoder_rms_V": {k: v.encoder_rms_V for k, v in c.predicted.items()},
+                "predicted_strain_rms_V": {k: v.strain_rms_V for k, v in c.predicted.items()},
+                "predicted_rms_true_estimates_V": {k: v.rms_V
+                                                   for k, v in c.predicted_true_estimates.items()},
+                "simulated_rms_V": dict(c.simulated_rms_V),
+                "frozen_estimates": c.estimates, "friction_treatment": c.friction,
+                "sources": list(c.sources),
+                "simulation_duration_s": c.duration_s, "highpass_hz": c.highpass_hz}
+
+    out = block(nc)
+    some = next(iter(nc.predicted.values()))
+    out["encoder_quantisation_std_rad"] = some.quantisation_std
+    out["strain_noise_std_1_m"] = some.strain_std
+    out["filtered"] = "controller 'adaptive' (k_D acts on s_hat, filter (24))"
+    out["unfiltered"] = "controller 'unfiltered' (k_D acts on s)"
+    out["method"] = ("predicted: sampled linear loop (no computation delay, as simulated) driven by "
+                     "white quantisation noise (Delta^2/12) and strain noise, estimates frozen at "
+                     "their simulated means; simulated: RMS of u(noisy sensors) - u(ideal sensors), "
+                     "high-passed, over the point's windows (middle half of each move)")
+    if dwell is not None:
+        out["dwell"] = block(dwell)
+    return out
+
+
+def _map_json(g: GainMap) -> dict[str, Any]:
+    return {"x_name": g.x_name, "y_name": g.y_name, "x": g.x, "y": g.y, "nominal": g.nominal,
+            "stable": g.stable, "sampled_stable": g.sampled_stable,
+            "least_damping": g.least_damping, "delay_samples": g.delay_samples,
+            "performance": "least damping ratio of the sampled loop's oscillatory poles"}
+
+
+def analysis_data(params: ParameterSet, *, progress: Callable[[str], None] | None = None,
+                  noise_duration: float = 12.0, map_points: int = 15) -> tuple[dict[str, Any], dict]:
+    """Compute the whole analysis.
+
+    Returns
+    -------
+    data : dict
+        JSON-ready content of ``analysis.json`` (not yet sanitised).
+    objects : dict
+        The result objects, for plotting (keys ``filter``, ``points``, ``locus``, ``spillover``,
+        ``maps``).
+    """
+    say = progress or (lambda _msg: None)
+    say("filter (24)")
+    fa = analyse_filter(params)
+    points = []
+    for name in POINTS:
+        say(f"operating point {name}: linearise, poles, margins")
+        points.append(analyse_point(params, point=name, delay_samples=_DELAY))
+    say("root locus against k_m")
+    locus = root_locus_km(params, point="dwell")
+    say("spillover N = 1..8")
+    spill = spillover(params, max_modes=8, point="dwell", delay_samples=_DELAY)
+    say("noise: prediction and simulation")
+    noise = compare_noise(params, point="peak_velocity", duration=noise_duration)
+    noise_dwell = compare_noise(params, point="dwell", duration=noise_duration)
+    maps = []
+    from .gainmap import default_grid
+
+    for xn, yn in (("k", "k_m"), ("k_D", "T")):
+        say(f"gain map {xn}-{yn}")
+        maps.append(gain_map(params, x_name=xn, y_name=yn,
+                             x=default_grid(params, xn, points=map_points),
+                             y=default_grid(params, yn, points=map_points), delay_samples=_DELAY))
+    say("stability check")
+    chk = check_stability(params)
+    data = {
+        "schema": SCHEMA,
+        "parameter_set": params.name,
+        "settings": {
+            "modes": points[0].model.modes,
+            "sample_rate_hz": params.sensors.sample_rate,
+            "computation_delay_samples": _DELAY,
+            "linearisation": ("CasADi Jacobians of flexdesign.closedloop plant and controller; "
+                              "estimates frozen (adaptation removed); friction 'sliding' (viscous "
+                              "slope only at rest); tanh(s/gamma_1) by its slope; see "
+                              "analysis.linearize"),
+            "without_strain_feedback": "controller's w0pp and w0pp_dot inputs disconnected",
+        },
+        "filter": _filter_json(fa),
+        "operating_points": [_point_json(pa) for pa in points],
+        "root_locus_k_m": {"values": locus.values, "nominal": locus.nominal,
+                           "max_real_part": [float(np.max(p.real)) for p in locus.poles]},
+        "spillover": _spill_json(spill),
+        "noise": _noise_json(noise, noise_dwell),
+        "gain_maps": [_map_json(g) for g in maps],
+        "check": {"passed": chk.passed, "failures": list(chk.failures),
+                  "min_phase_margin_deg": chk.min_phase_margin_deg,
+                  "min_gain_margin_db": chk.min_gain_margin_db,
+                  "delay_samples": chk.delay_samples},
+    }
+    objects = {"filter": fa, "points": points, "locus": locus, "spillover": spill, "maps": maps}
+    return data, objects
+
+
+def _file_mode() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def _atomic_write_bytes(path: Path, write: Callable[[Any], None], *, mode: str = "wb") -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode) as fh:
+            write(fh)
+        os.chmod(tmp, _file_mode())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _save(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    _atomic_write_bytes(path, lambda fh: fig.savefig(fh, format="png", dpi=120))
+    plt.close(fig)
+
+
+def _plots(objects: dict, out_dir: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    fa, points = objects["filter"], objects["points"]
+    model = points[0].model
+    # Bode of the loop (continuous and sampled) and of the filter
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    loops = [("continuous", model.loop),
+             (f"sampled, {_DELAY}-sample delay", discretise(model, delay_samples=_DELAY).loop),
+             ("sampled, no delay", discretise(model, delay_samples=0).loop)]
+    loop_bode_plot(loops, modal_frequencies_hz=model.modal_frequencies_hz, axes=axes)
+    _save(fig, out_dir / "bode_loop.png")
+    files.append("bode_loop.png")
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    filter_bode_plot(fa, axes=axes)
+    _save(fig, out_dir / "bode_filter.png")
+    files.append("bode_filter.png")
+    fig, ax = plt.subplots(1, 2, figsize=(12, 5))
+    pole_map_plot(points, ax=ax[0])
+    pole_map_plot(points[:1], ax=ax[1], labels=("continuous", "sampled", "sampled_no_delay"))
+    ax[1].set_xlim(-150, 50)
+    ax[1].set_ylim(-50, 1000)
+    ax[1].set_title("zoom: dwell, continuous vs sampled")
+    _save(fig, out_dir / "pole_map.png")
+    files.append("pole_map.png")
+    fig, ax = plt.subplots(figsize=(7, 5))
+    root_locus_plot(objects["locus"], ax=ax, max_frequency_rad_s=1500.0)
+    ax.set_xlim(-400, 20)
+    _save(fig, out_dir / "root_locus_k_m.png")
+    files.append("root_locus_k_m.png")
+    fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    spillover_plot(objects["spillover"], axes=axes)
+    _save(fig, out_dir / "spillover.png")
+    files.append("spillover.png")
+    for g in objects["maps"]:
+        fig, ax = plt.subplots(figsize=(7, 5))
+        gain_map_plot(g, ax=ax)
+        name = f"gain_map_{g.x_name}_{g.y_name}.png"
+        _save(fig, out_dir / name)
+        files.append(name)
+    return files
+
+
+def write_analysis(params: ParameterSet, out_dir: Path, *,
+                   progress: Callable[[str], None] | None = None) -> Path:
+    """Compute the analysis and write the plots and ``analysis.json`` into ``out_dir``.
+
+    Parameters
+    ----------
+    params : ParameterSet
+        Parameter set to analyse.
+    out_dir : Path
+        Output folder (created if missing).
+    progress : callable, optional
+        Called with a short message before each stage.
+
+    Returns
+    -------
+    Path
+        Path of ``analysis.json``.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    data, objects = analysis_data(params, progress=progress)
+    if progress:
+        progress("plots")
+    data["plots"] = _plots(objects, out_dir)
+    path = out_dir / "analysis.json"
+    text = json.dumps(to_jsonable(data), indent=2, allow_nan=False)
+    _atomic_write_bytes(path, lambda fh: fh.write(text + "\n"), mode="w")
+    return path
