@@ -150,6 +150,8 @@ def _dae_builder(system: SymbolicSystem, identifier: str) -> ca.DaeBuilder:
 def _guard_entries(system: SymbolicSystem, xml: bytes) -> tuple[list[GuardEntry], int]:
     settable: dict[str, Variable] = {v.name: v for v in (*system.parameters, *system.inputs)}
     states = {v.name for v in system.states}
+    listed = {TIME_NAME, *settable, *states, *(v.name for v in system.outputs),
+              *(f"der({name})" for name in states)}
     entries = []
     time_vr = -1
     for declared in declared_variables(xml):
@@ -159,14 +161,15 @@ def _guard_entries(system: SymbolicSystem, xml: bytes) -> tuple[list[GuardEntry]
         if name in settable:
             var = settable[name]
             entries.append(GuardEntry(
-                name=name, settable=True,
+                name=name, settable=True, listed=True,
                 min=-math.inf if var.min is None else float(var.min),
                 max=math.inf if var.max is None else float(var.max),
                 min_exclusive=bool(var.min_exclusive and var.min is not None)))
         else:
             # States may be set (finite values only); ranges of states are not enforced because
             # an integrator's trial steps may legitimately leave them.
-            entries.append(GuardEntry(name=name, settable=name in states))
+            entries.append(GuardEntry(name=name, settable=name in states,
+                                      listed=name in listed))
     if time_vr < 0:
         raise FmuExportError("exported model has no independent variable")
     return entries, time_vr

@@ -64,6 +64,9 @@ class GuardEntry:
         Admissible range, ``-inf``/``inf`` when unbounded.
     min_exclusive : bool
         True when ``min`` itself is not admissible.
+    listed : bool
+        False for CasADi helper variables that the repaired model description no longer lists;
+        their value references are then treated as unknown.
     """
 
     name: str
@@ -71,6 +74,7 @@ class GuardEntry:
     min: float = -math.inf
     max: float = math.inf
     min_exclusive: bool = False
+    listed: bool = True
 
 
 def _c_double(value: float) -> str:
@@ -130,7 +134,7 @@ static int fd_check_references(casadi_fmi_memory* m, const char* function,
     return 0;
   }
   for (i = 0; i < n; ++i) {
-    if (vr[i] >= FD_N_VAR) {
+    if (vr[i] >= FD_N_VAR || !fd_listed[vr[i]]) {
       fd_log(m, fmi3Error, "%s: unknown value reference %u", function, (unsigned)vr[i]);
       return 0;
     }
@@ -393,6 +397,7 @@ def guard_header(*, model_identifier: str, instantiation_token: str,
         _table("double", "fd_max", [_c_double(e.max) for e in entries]),
         _table("unsigned char", "fd_min_exclusive",
                ["1" if e.min_exclusive else "0" for e in entries]),
+        _table("unsigned char", "fd_listed", ["1" if e.listed else "0" for e in entries]),
         "\n",
     ]
     lines += [f"static {name}TYPE fd_unchecked_{name};\n" for name in GUARDED_FUNCTIONS]

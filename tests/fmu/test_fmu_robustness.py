@@ -160,6 +160,13 @@ def test_not_settable_and_unknown_references_are_errors(raw):
     with pytest.raises(FMICallException):
         raw.fmu.setFloat64([10_000], [1.0])
     assert any("unknown value reference 10000" in m for m in raw.log)
+    # value references CasADi used for helper variables that the model description no longer
+    # lists are unknown too
+    listed = {v.valueReference for v in raw.md.modelVariables}
+    hidden = sorted(set(range(max(listed) + 1)) - listed)
+    assert hidden
+    with pytest.raises(FMICallException):
+        raw.fmu.getFloat64(hidden[:1])
 
 
 def test_wrong_instantiation_token_is_refused(fmus, tmp_path):
