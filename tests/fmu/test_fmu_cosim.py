@@ -64,3 +64,49 @@ def test_master_rejects_bad_step(fmus):
     with pytest.raises(ParameterError, match="not a multiple of step"):
         run_master(fmus["plant"], fmus["controller"], sources=lambda t: {}, duration=0.0105,
                    step=1e-3)
+
+
+# -- the master on two small systems with a known answer ------------------------------------------
+
+def _first_order_pair(feedthrough: float):
+    """Plant dx/dt = -x + u, y = x + feedthrough*u; stateless controller u = K (r - y)."""
+    import casadi as ca
+
+    from flexdesign.system import SymbolicSystem, Variable
+
+    t, x, u = ca.SX.sym("t"), ca.SX.sym("x"), ca.SX.sym("u")
+    plant = SymbolicSystem("lag", "first-order lag", t, x, u, ca.SX(0, 1), -x + u,
+                           x + feedthrough * u, (Variable("x", "", "state", 0.0),),
+                           (Variable("u", "", "input", 0.0),), (),
+                           (Variable("y", "", "output"),))
+    tc, y, r, k = ca.SX.sym("t"), ca.SX.sym("y"), ca.SX.sym("r"), ca.SX.sym("K")
+    ctrl = SymbolicSystem("pctrl", "proportional controller", tc, ca.SX(0, 1),
+                          ca.vertcat(y, r), k, ca.SX(0, 1), k * (r - y), (),
+                          (Variable("y", "", "measurement", 0.0),
+                           Variable("r", "", "reference", 0.0)),
+                          (Variable("K", "", "gain", 2.0, 0.0, None, True),),
+                          (Variable("u", "", "command"),))
+    return plant, ctrl
+
+
+def test_master_matches_analytic_closed_loop(tmp_path):
+    from fmu.export import export_fmu
+
+    plant, ctrl = _first_order_pair(0.0)
+    p = export_fmu(plant, tmp_path / "lag.fmu")
+    c = export_fmu(ctrl, tmp_path / "pctrl.fmu")
+    result = run_master(p, c, sources=lambda t: {"r": np.ones_like(t)}, duration=2.0,
+                        step=1e-3, controller_start_values={"K": 3.0})
+    expected = 3.0 / 4.0 * (1.0 - np.exp(-4.0 * result.time))
+    np.testing.assert_allclose(result["y"], expected, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(result["u"], 3.0 * (1.0 - expected), rtol=0, atol=1e-9)
+
+
+def test_master_detects_algebraic_loop(tmp_path):
+    from fmu.export import export_fmu
+
+    plant, ctrl = _first_order_pair(0.5)
+    p = export_fmu(plant, tmp_path / "lag.fmu")
+    c = export_fmu(ctrl, tmp_path / "pctrl.fmu")
+    with pytest.raises(ParameterError, match="algebraic loop: plant output y depends directly"):
+        run_master(p, c, sources=lambda t: {"r": np.ones_like(t)}, duration=0.1, step=1e-3)
