@@ -199,7 +199,10 @@ def _reference_csv(system: SymbolicSystem, duration: float,
     u = system.u0.copy()
     for name, value in (inputs or {}).items():
         u[names.index(name)] = float(value)
-    t, _, y = simulate_system(system, duration=duration, dt_out=REFERENCE_INTERVAL, u=u)
+    try:
+        t, _, y = simulate_system(system, duration=duration, dt_out=REFERENCE_INTERVAL, u=u)
+    except RuntimeError as exc:
+        raise FmuExportError(f"{system.name}: reference simulation failed: {exc}") from exc
     lines = [",".join([TIME_NAME, *names, *(v.name for v in system.outputs)])]
     lines += [",".join(repr(float(v)) for v in (ti, *u, *row))
               for ti, row in zip(t, y, strict=True)]
