@@ -23,6 +23,14 @@ class _BadInput(Exception):
     """Raised inside subcommands for invalid user input (mapped to exit code 2)."""
 
 
+class _Failed(Exception):
+    """Raised inside subcommands when a check ran and failed (mapped to exit code 1)."""
+
+    def __init__(self, message: str, problems: tuple[str, ...] = ()) -> None:
+        super().__init__(message)
+        self.problems = problems
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # argparse exits 2 on usage errors; keep that, no trace
         self.print_usage(sys.stderr)
@@ -143,6 +151,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_export_fmu(args: argparse.Namespace) -> int:
+    from fmu.errors import FmuExportError, FmuValidationError
     from fmu.export import export_kind
 
     params = _params(args.config)
@@ -150,12 +159,16 @@ def _cmd_export_fmu(args: argparse.Namespace) -> int:
     if out.suffix != ".fmu":
         raise _BadInput(f"--out: must end in .fmu, got {out}")
     out.parent.mkdir(parents=True, exist_ok=True)
-    path = export_kind(args.kind, params, out)
+    try:
+        path = export_kind(args.kind, params, out)
+    except (FmuExportError, FmuValidationError) as exc:
+        raise _Failed(f"export failed: {exc}", tuple(getattr(exc, "problems", ()))) from None
     print(f"wrote {path}")
     return EXIT_OK
 
 
 def _cmd_validate_fmu(args: argparse.Namespace) -> int:
+    from fmu.errors import FmuSimulationError, FmuValidationError
     from fmu.validate import validate_against_simulation
 
     path = Path(args.file)
@@ -164,7 +177,11 @@ def _cmd_validate_fmu(args: argparse.Namespace) -> int:
     params = _params(args.config)
     if not args.duration > 0:
         raise _BadInput(f"--duration: must be > 0, got {args.duration:g}")
-    report = validate_against_simulation(path, params, duration=args.duration)
+    try:
+        report = validate_against_simulation(path, params, duration=args.duration)
+    except (FmuSimulationError, FmuValidationError) as exc:
+        problems = tuple(getattr(exc, "problems", ()) or getattr(exc, "messages", ()))
+        raise _Failed(f"validation failed: {exc}", problems) from None
     print(report.summary())
     return EXIT_OK if report.passed else EXIT_FAILED
 
@@ -246,6 +263,11 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     except SimulationDiverged as exc:
         print(f"flexdesign {args.command}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except _Failed as exc:
+        print(f"flexdesign {args.command}: {exc}", file=sys.stderr)
+        for problem in exc.problems:
+            print(f"  - {problem}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:
         print(f"flexdesign {args.command}: interrupted", file=sys.stderr)
