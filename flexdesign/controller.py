@@ -92,7 +92,7 @@ def controller_variant(name: str, params: ParameterSet) -> ControllerVariant:
 def controller_state_variables(params: ParameterSet) -> tuple[Variable, ...]:
     """Table of the controller states with their start values."""
     init = params.controller.initial_estimates
-    units = {"J_h": "V.s2/rad", "EI": "V.m", "F_C": "V", "F_SC": "V", "F_V": "V.s/rad"}
+    units = {n: field_info(type(init), n).unit for n in ESTIMATES}
     out = [Variable("x_e_I", "rad.s", "integral of the tracking error (16)", 0.0),
            Variable("x_s_hat", "rad/s", "filtered sliding surface (24)", 0.0)]
     out += [Variable(f"x_{n}_hat", units[n], f"estimate of {n}", getattr(init, n)) for n in ESTIMATES]
