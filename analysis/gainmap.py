@@ -41,6 +41,8 @@ class GainMap:
         Sampled loop stable.
     least_damping : ndarray (len(y), len(x))
         Performance figure (module docstring); NaN when the loop has no oscillatory pole.
+    continuous_least_damping : ndarray (len(y), len(x))
+        The same figure for the continuous-time loop.
     nominal : tuple of float
         Nominal (x, y).
     delay_samples : int
@@ -54,6 +56,7 @@ class GainMap:
     stable: np.ndarray
     sampled_stable: np.ndarray
     least_damping: np.ndarray
+    continuous_least_damping: np.ndarray
     nominal: tuple[float, float]
     delay_samples: int
 
@@ -93,11 +96,15 @@ def gain_map(params: ParameterSet, *, x_name: str, y_name: str, x: Sequence[floa
     stab = np.zeros((ys.size, xs.size), dtype=bool)
     sstab = np.zeros_like(stab)
     perf = np.full(stab.shape, math.nan)
+    cperf = np.full(stab.shape, math.nan)
     for i, yv in enumerate(ys):
         for j, xv in enumerate(xs):
             model = linearise(params, point=point, modes=modes,
                               overrides={x_name: float(xv), y_name: float(yv)})
-            stab[i, j] = stability(closed_loop_poles(model.closed_loop)).stable
+            ct_ = stability(closed_loop_poles(model.closed_loop))
+            stab[i, j] = ct_.stable
+            if ct_.least_damping is not None:
+                cperf[i, j] = ct_.least_damping
             sm = discretise(model, delay_samples=delay_samples)
             st = stability(closed_loop_poles(sm.closed_loop), dt=sm.period)
             sstab[i, j] = st.stable
@@ -105,32 +112,35 @@ def gain_map(params: ParameterSet, *, x_name: str, y_name: str, x: Sequence[floa
                 perf[i, j] = st.least_damping
     nominal = (float(getattr(params.controller, x_name)), float(getattr(params.controller, y_name)))
     return GainMap(x_name=x_name, y_name=y_name, x=xs, y=ys, stable=stab, sampled_stable=sstab,
-                   least_damping=perf, nominal=nominal, delay_samples=delay_samples)
+                   least_damping=perf, continuous_least_damping=cperf, nominal=nominal,
+                   delay_samples=delay_samples)
 
 
-def gain_map_plot(gm: GainMap, *, ax=None):
-    """Colour map of the performance figure with the stability boundaries and the nominal point."""
+def gain_map_plot(gm: GainMap, *, axes=None):
+    """Two colour maps (continuous and sampled loop) of the performance figure, with the stability
+    boundaries, the unstable points and the nominal gains marked. Returns the axes."""
     import matplotlib.pyplot as plt
 
-    if ax is None:
-        _, ax = plt.subplots(figsize=(7, 5))
-    z = np.clip(gm.least_damping, -0.2, 1.0)
-    mesh = ax.pcolormesh(gm.x, gm.y, z, shading="nearest", cmap="RdYlGn", vmin=-0.2, vmax=1.0)
-    ax.figure.colorbar(mesh, ax=ax, label="least damping ratio, sampled loop")
-    if gm.stable.any() and not gm.stable.all():
-        ax.contour(gm.x, gm.y, gm.stable.astype(float), levels=[0.5], colors="k", linestyles="-")
-    if gm.sampled_stable.any() and not gm.sampled_stable.all():
-        ax.contour(gm.x, gm.y, gm.sampled_stable.astype(float), levels=[0.5], colors="b",
-                   linestyles="--")
+    if axes is None:
+        _, axes = plt.subplots(1, 2, figsize=(12, 5))
     jj, ii = np.meshgrid(np.arange(gm.x.size), np.arange(gm.y.size))
-    un = ~gm.sampled_stable
-    ax.plot(gm.x[jj[un]], gm.y[ii[un]], "k.", ms=3, label="sampled loop unstable")
-    ax.plot(*gm.nominal, "w*", ms=12, mec="k", label="nominal")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel(gm.x_name)
-    ax.set_ylabel(gm.y_name)
-    ax.set_title(f"Gain map {gm.x_name}-{gm.y_name} (solid: continuous boundary, dashed: sampled, "
-                 f"{gm.delay_samples}-sample delay)", fontsize=9)
-    ax.legend(loc="best", fontsize=8)
-    return ax
+    panels = ((axes[0], gm.continuous_least_damping, gm.stable, "continuous loop"),
+              (axes[1], gm.least_damping, gm.sampled_stable,
+               f"sampled loop, {gm.delay_samples}-sample delay"))
+    for ax, z, ok, title in panels:
+        finite = z[np.isfinite(z)]
+        lim = max(0.02, float(np.abs(finite).max())) if finite.size else 1.0
+        mesh = ax.pcolormesh(gm.x, gm.y, z, shading="nearest", cmap="RdYlGn", vmin=-lim, vmax=lim)
+        ax.figure.colorbar(mesh, ax=ax, label="least damping ratio")
+        if ok.any() and not ok.all():
+            ax.contour(gm.x, gm.y, ok.astype(float), levels=[0.5], colors="k", linestyles="--")
+        if (~ok).any():
+            ax.plot(gm.x[jj[~ok]], gm.y[ii[~ok]], "k.", ms=3, label="unstable")
+        ax.plot(*gm.nominal, "w*", ms=12, mec="k", label="nominal")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(gm.x_name)
+        ax.set_ylabel(gm.y_name)
+        ax.set_title(f"{gm.x_name}-{gm.y_name}: {title}", fontsize=10)
+        ax.legend(loc="best", fontsize=8)
+    return axes

@@ -363,7 +363,8 @@ def loop_margins(loop: ct.StateSpace, *, omega: np.ndarray | None = None) -> Mar
     def exact(x: float) -> complex:
         return complex(frequency_response(sys, np.array([x]))[0])
 
-    logmag = np.log(np.abs(resp))
+    with np.errstate(divide="ignore"):
+        logmag = np.log(np.abs(resp))
     wgc = [brentq(lambda x: math.log(abs(exact(x))), w[i], w[i + 1])
            for i in np.where(np.diff(np.sign(logmag)) != 0)[0]]
     wpc = []
@@ -473,10 +474,11 @@ class RootLocus:
 
 def root_locus_km(params: ParameterSet, *, point: str = "dwell", values: Sequence[float] | None = None,
                   controller: str = "adaptive", modes: int | None = None) -> RootLocus:
-    """Continuous closed-loop poles as the strain gain k_m varies (default 0.05 .. 20 x nominal)."""
+    """Continuous closed-loop poles as the strain gain k_m varies (default 0.05 .. 20 x nominal,
+    nominal included)."""
     nominal = params.controller.k_m
-    vals = np.geomspace(0.05 * nominal, 20 * nominal, 60) if values is None else \
-        np.asarray(values, dtype=float)
+    vals = np.unique(np.append(np.geomspace(0.05 * nominal, 20 * nominal, 60), nominal)) \
+        if values is None else np.asarray(values, dtype=float)
     poles = [closed_loop_poles(linearise(params, point=point, controller=controller, modes=modes,
                                          overrides={"k_m": float(v)}).closed_loop) for v in vals]
     return RootLocus(parameter="k_m", values=vals, poles=np.array(poles), nominal=float(nominal))

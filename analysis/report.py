@@ -23,12 +23,14 @@ from flexdesign.params import ParameterSet
 from .check import check_stability
 from .filter import FilterAnalysis, analyse_filter, filter_bode_plot
 from .gainmap import GainMap, gain_map, gain_map_plot
-from .linearize import POINTS, discretise
+from .linearize import POINTS, discretise, linearise
 from .margins import (
     LoopAnalysis,
     PointAnalysis,
+    analyse_loop,
     analyse_point,
     loop_bode_plot,
+    mode_poles,
     pole_map_plot,
     root_locus_km,
     root_locus_plot,
@@ -109,6 +111,18 @@ def _point_json(pa: PointAnalysis) -> dict[str, Any]:
     out["mode_damping_without_strain_feedback"] = out["without_strain_feedback"]["mode_damping"]
     out["sampled"] = _loop_json(pa.loop("sampled"))
     out["sampled_no_delay"] = _loop_json(pa.loop("sampled_no_delay"))
+    if op.name == "dwell" and pa.model.params.friction.model == "static":
+        # the branch the model takes at rest: hub locked, voltage without effect, loop open
+        stuck = linearise(pa.model.params, point="dwell", friction="stuck", modes=pa.model.modes)
+        la = analyse_loop(stuck.closed_loop, stuck.loop, label="continuous_stuck",
+                          modal_frequencies_hz=stuck.modal_frequencies_hz)
+        out["stuck_hub"] = {"note": "Karnopp stick branch: hub locked (t_stick), no loop gain",
+                            "closed_loop_poles": _poles(la.poles), "stable": la.stability.stable,
+                            "marginal": la.stability.marginal,
+                            "mode_damping": [{"mode": mp.mode, "frequency_hz": mp.frequency_hz,
+                                              "damping": mp.damping}
+                                             for mp in mode_poles(stuck.plant, modal_frequencies_hz=(
+                                                 stuck.modal_frequencies_hz))]}
     return out
 
 
@@ -164,7 +178,8 @@ def _noise_json(nc: NoiseComparison, dwell: NoiseComparison | None) -> dict[str,
 def _map_json(g: GainMap) -> dict[str, Any]:
     return {"x_name": g.x_name, "y_name": g.y_name, "x": g.x, "y": g.y, "nominal": g.nominal,
             "stable": g.stable, "sampled_stable": g.sampled_stable,
-            "least_damping": g.least_damping, "delay_samples": g.delay_samples,
+            "least_damping": g.least_damping, "continuous_least_damping": g.continuous_least_damping,
+            "delay_samples": g.delay_samples,
             "performance": "least damping ratio of the sampled loop's oscillatory poles"}
 
 
@@ -299,8 +314,8 @@ def _plots(objects: dict, out_dir: Path) -> list[str]:
     _save(fig, out_dir / "spillover.png")
     files.append("spillover.png")
     for g in objects["maps"]:
-        fig, ax = plt.subplots(figsize=(7, 5))
-        gain_map_plot(g, ax=ax)
+        fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+        gain_map_plot(g, axes=axes)
         name = f"gain_map_{g.x_name}_{g.y_name}.png"
         _save(fig, out_dir / name)
         files.append(name)
