@@ -144,8 +144,11 @@ def _cmd_check(args: argparse.Namespace) -> int:
     from analysis.check import check_stability
 
     params = _params(args.config)
+    if args.delay_samples < 0:
+        raise _BadInput(f"--delay-samples: must be >= 0, got {args.delay_samples}")
     result = check_stability(params, min_phase_margin_deg=args.min_phase_margin,
-                             min_gain_margin_db=args.min_gain_margin)
+                             min_gain_margin_db=args.min_gain_margin,
+                             delay_samples=args.delay_samples)
     print(result.summary())
     return EXIT_OK if result.passed else EXIT_FAILED
 
@@ -231,6 +234,8 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="required phase margin in degrees (default 30)")
     p.add_argument("--min-gain-margin", type=float, default=6.0, metavar="DB",
                    help="required gain margin in dB (default 6)")
+    p.add_argument("--delay-samples", type=int, default=1, metavar="N",
+                   help="computation delay of the sampled loop in samples (default 1)")
 
     p = add("export-fmu", _cmd_export_fmu, "export an FMI 3.0 FMU",
             "flexdesign export-fmu --kind closed-loop --out results/closed-loop.fmu")

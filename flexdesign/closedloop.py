@@ -265,7 +265,10 @@ def sampled_loop(params: ParameterSet, *, controller: str = "adaptive", modes: i
         raise ParameterError(f"substeps: must be an integer >= 1, got {n_sub}")
     h = params.sensors.period
     xp_table, xc_table, p_table = _loop_tables(params, plant)
-    xs_table = sensor_state_variables()
+    delay = params.sensors.computation_delay
+    xs_table = sensor_state_variables() + tuple(
+        Variable(f"x_u_delay_{j + 1}", "V", f"control voltage computed {j + 1} samples ago", 0.0)
+        for j in range(delay))
     xp, _ = _symbols(xp_table)
     xc, _ = _symbols(xc_table)
     xs, _ = _symbols(xs_table)
@@ -273,27 +276,31 @@ def sampled_loop(params: ParameterSet, *, controller: str = "adaptive", modes: i
     t_k, noise = ca.SX.sym("t_k"), ca.SX.sym("noise_k")
     u_sym, tau0 = ca.SX.sym("u_cmd"), ca.SX(0)
     po = plant.equations(xp, u_sym, tau0, par)
+    n_sens = len(sensor_state_variables())
     if ideal:
         meas = dict(theta=po.theta, theta_dot=po.theta_dot, w0pp=po.w0pp, w0pp_dot=po.w0pp_dot)
-        xs_next = xs
+        xs_next = xs[:n_sens]
     else:
-        m, xs_next = measure(po.theta, po.w0pp, noise, xs, sensors=params.sensors)
+        m, xs_next = measure(po.theta, po.w0pp, noise, xs[:n_sens], sensors=params.sensors)
         meas = dict(theta=m.theta, theta_dot=m.theta_dot, w0pp=m.w0pp, w0pp_dot=m.w0pp_dot)
     ref = reference_expressions(t_k, t_m=par["t_m"], t_f=par["t_f"], R=par["R"])
     c = control_law(xc, theta_d=ref[0], theta_d_dot=ref[1], theta_d_ddot=ref[2], par=par,
                     variant=variant, **meas)
-    # zero-order hold: the plant sees u_k for the whole period; classic RK4 sub-steps
+    # computation delay: the voltage applied now was computed `delay` samples ago (shift register)
+    applied = xs[n_sens + delay - 1] if delay else c.u
+    xs_next = ca.vertcat(xs_next, c.u, xs[n_sens:n_sens + delay - 1]) if delay else xs_next
+    # zero-order hold: the plant sees the applied voltage for the whole period; RK4 sub-steps
     f = ca.Function("f", [xp, u_sym, p], [po.ode])
     hs = h / n_sub
     x = xp
     for _ in range(n_sub):
-        k1 = f(x, c.u, p)
-        k2 = f(x + hs / 2 * k1, c.u, p)
-        k3 = f(x + hs / 2 * k2, c.u, p)
-        k4 = f(x + hs * k3, c.u, p)
+        k1 = f(x, applied, p)
+        k2 = f(x + hs / 2 * k1, applied, p)
+        k3 = f(x + hs / 2 * k2, applied, p)
+        k4 = f(x + hs * k3, applied, p)
         x = x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     xc_next = xc + h * c.xdot
-    sig = ca.substitute(_signal_vector(_signals(po, c, xc, ref[0], variant)), u_sym, c.u)
+    sig = ca.substitute(_signal_vector(_signals(po, c, xc, ref[0], variant)), u_sym, applied)
     X = ca.vertcat(xp, xc, xs)
     step = ca.Function("step", [X, t_k, noise, p], [ca.vertcat(x, xc_next, xs_next), sig],
                        ["X", "t_k", "noise_k", "p"], ["X_next", "signals"])

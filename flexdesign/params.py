@@ -295,6 +295,8 @@ class SensorParams(_Validated):
     velocity_cutoff: float = _f("Hz", "cut-off of the velocity-estimate filter (0: none)",
                                 "nonnegative")
     noise_seed: int = _f("1", "seed of the strain-gauge noise", "seed")
+    computation_delay: int = _f("1", "samples between measurement and the voltage being applied",
+                                "seed")
     ideal: bool = _f("", "exact measurements at each sample", "bool")
 
     @property

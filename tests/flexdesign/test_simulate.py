@@ -103,3 +103,17 @@ def test_metrics_for_a_short_run():
     assert len(m["dwell_error_max_rad"]) == 2 and len(m["move_error_max_rad"]) == 2
     assert m["final_estimates"]["F_C"] is None and m["final_estimates"]["J_h"] is not None
     assert m["control_hf_rms_V"] < m["control_rms_V"]
+
+
+def test_one_sample_computation_delay_destabilises_the_paper_gains():
+    """The nonlinear loop agrees with the linear analysis: with the paper's gains the 1 kHz loop is
+    stable without computation delay and unstable with one sample of delay (link mode 3)."""
+    params = load_preset()
+    simulate(params, duration=3.0, ideal=True)  # no delay: runs through
+    delayed = params.with_overrides({"sensors": {"computation_delay": 1}})
+    with pytest.raises(SimulationDiverged):
+        simulate(delayed, duration=3.0, ideal=True)
+    # a gain set that the linear check passes with the delay also runs through in the nonlinear loop
+    calm = delayed.with_overrides({"controller": {"k_m": 0.1, "gamma_1": 0.1}})
+    run = simulate(calm, duration=3.0, ideal=True)
+    assert np.max(np.abs(run["u"])) < 100.0
