@@ -154,7 +154,7 @@ def test_export_writes_atomically_and_leaves_no_temporary(toy, tmp_path):
 
 
 def test_export_rejects_bad_names(toy, tmp_path):
-    bad = replace(toy, states=(Variable("der(x)", "m", "bad"), toy.states[1]), _cache={})
+    bad = replace(toy, states=(Variable("der(x)", "m", "bad"), toy.states[1]))
     with pytest.raises(FmuInputError, match="not a valid FMU variable name"):
         export_fmu(bad, tmp_path / "bad.fmu")
     with pytest.raises(FmuInputError, match="not a C identifier"):
@@ -166,7 +166,7 @@ def test_export_rejects_bad_names(toy, tmp_path):
 
 def test_export_rejects_nominal_outside_own_range(toy, tmp_path):
     k = toy.parameters[0]
-    bad = replace(toy, parameters=(replace(k, value=-1.0), *toy.parameters[1:]), _cache={})
+    bad = replace(toy, parameters=(replace(k, value=-1.0), *toy.parameters[1:]))
     with pytest.raises(ParameterError, match="k = -1.0 is outside"):
         export_fmu(bad, tmp_path / "bad.fmu")
 
@@ -174,8 +174,7 @@ def test_export_rejects_nominal_outside_own_range(toy, tmp_path):
 def test_export_rejects_constant_nan_output(toy, tmp_path):
     import casadi as ca
 
-    bad = replace(toy, output=ca.vertcat(toy.output[0], toy.output[1], ca.SX(math.nan)),
-                  _cache={})
+    bad = replace(toy, output=ca.vertcat(toy.output[0], toy.output[1], ca.SX(math.nan)))
     with pytest.raises(ParameterError, match="outputs \\['y_err'\\] are constant NaN"):
         export_fmu(bad, tmp_path / "bad.fmu")
 

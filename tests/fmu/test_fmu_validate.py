@@ -133,7 +133,7 @@ def test_config_parameters_are_applied_and_noted(fmus, params):
     system = closedloop.closed_loop_system(params)
     k = system.parameters[[v.name for v in system.parameters].index("k")]
     changed = replace(system, parameters=tuple(replace(v, value=8.0) if v is k else v
-                                               for v in system.parameters), _cache={})
+                                               for v in system.parameters))
     report = compare_with_simulation(fmus["closed-loop"], changed, duration=2.0,
                                      tolerances={"theta": THETA_TOL})
     assert report.passed, report.summary()
