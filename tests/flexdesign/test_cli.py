@@ -64,3 +64,27 @@ def test_every_subcommand_has_help_with_an_example(capsys):
         except SystemExit as exc:
             assert exc.code == 0
         assert "example:" in capsys.readouterr().out
+
+
+def test_verify_writes_both_reports(tmp_path, capsys):
+    assert main(["verify", "--out", str(tmp_path)]) == 0
+    entries = json.loads((tmp_path / "proof_report.json").read_text())
+    assert {e["status"] for e in entries} <= {"holds", "fails", "holds-with-correction"}
+    by_id = {e["id"]: e for e in entries}
+    assert by_id["adaptation_law_23"]["status"] == "holds-with-correction"
+    assert (tmp_path / "proof_report.md").read_text().startswith("# ")
+
+
+def test_check_tells_the_paper_gains_from_a_checked_gain_set(tmp_path, capsys):
+    from pathlib import Path
+
+    examples = Path(__file__).resolve().parents[2] / "examples"
+    assert main(["check"]) == 1                       # paper gains: delayed sampled loop unstable
+    assert "UNSTABLE" in capsys.readouterr().out
+    assert main(["check", "--config", str(examples / "checked_gains.toml")]) == 0
+    assert main(["check", "--delay-samples", "-1"]) == 2
+
+
+def test_export_fmu_rejects_a_wrong_suffix(tmp_path, capsys):
+    assert main(["export-fmu", "--kind", "plant", "--out", str(tmp_path / "plant.zip")]) == 2
+    assert "must end in .fmu" in capsys.readouterr().err
