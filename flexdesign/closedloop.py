@@ -28,6 +28,7 @@ from .controller import (
     controller_state_variables,
     controller_variant,
 )
+from .errors import ParameterError
 from .params import ParameterSet, TrajectoryParams, field_info
 from .plant import Plant, build_plant
 from .sensors import measure, sensor_state_variables
@@ -224,9 +225,10 @@ class SampledLoop:
 def default_substeps(params: ParameterSet, plant: Plant) -> int:
     """RK4 sub-steps per sample so that h_sub * (fastest rate of the plant) <= 0.5.
 
-    The fastest rates are the highest free-hub modal frequency (bounded above by the highest
-    clamped one, times 1.1 for margin), the stick-arrest rate 1/t_stick of the static friction model,
-    and, for LuGre, the bristle rates sigma_0 |v|/F_C (at 3 rad/s) and sigma_1 / J_h.
+    The fastest rates are the highest modal frequency of the free-hub arm (estimated as 1.1 times
+    the highest clamped-hub one, which it exceeds only slightly for the higher modes), the
+    stick-arrest rate 1/t_stick of the static friction model, and, for LuGre, the bristle rates
+    sigma_0 |v|/F_C (at 3 rad/s) and sigma_1 / J_h.
     """
     rates = [2 * pi * 1.1 * plant.modal_frequencies_hz().max()]
     fp = params.friction
@@ -260,8 +262,6 @@ def sampled_loop(params: ParameterSet, *, controller: str = "adaptive", modes: i
     ideal = params.sensors.ideal if ideal is None else bool(ideal)
     n_sub = default_substeps(params, plant) if substeps is None else int(substeps)
     if n_sub < 1:
-        from .errors import ParameterError
-
         raise ParameterError(f"substeps: must be an integer >= 1, got {n_sub}")
     h = params.sensors.period
     xp_table, xc_table, p_table = _loop_tables(params, plant)

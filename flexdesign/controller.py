@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from .errors import ParameterError
 from .friction import smoothed_regressor
 from .params import ControllerParams, ParameterSet, PlantParams, field_info
 from .system import Variable
@@ -78,8 +79,6 @@ class ControllerVariant:
 def controller_variant(name: str, params: ParameterSet) -> ControllerVariant:
     """Return the variant called ``name`` (one of :data:`CONTROLLERS`)."""
     if name not in CONTROLLERS:
-        from .errors import ParameterError
-
         raise ParameterError(f"controller: {name!r} is not one of {', '.join(CONTROLLERS)}")
     return ControllerVariant(
         name=name,

@@ -31,7 +31,8 @@ import casadi as ca
 import numpy as np
 
 from . import friction as fr
-from .beam import Calibration, ModalShapes, calibrate, modal_shapes
+from .beam import Calibration, ModalShapes, calibrate, eigenvalues, modal_shapes
+from .errors import ParameterError
 from .params import FrictionParams, ParameterSet, PlantParams, field_info
 from .system import Variable
 
@@ -67,13 +68,15 @@ class Plant:
         ``"static"`` (Karnopp stick logic) or ``"lugre"``.
     saturated : bool
         True when the voltage saturation u_max is finite.
+    nominal : tuple of (name, value)
+        Nominal values of the tunable parameters, in the order of :meth:`parameter_variables`.
     """
 
     shapes: ModalShapes
     calibration: Calibration
     friction_model: str
     saturated: bool
-    _values: tuple[tuple[str, float], ...]
+    nominal: tuple[tuple[str, float], ...]
 
     @property
     def n_modes(self) -> int:
@@ -100,7 +103,7 @@ class Plant:
             "l": ("m", "link length"),
         }
         out = []
-        for name, value in self._values:
+        for name, value in self.nominal:
             if name in infos:
                 unit, doc = infos[name]
                 out.append(Variable(name, unit, doc, value, 0.0, None, True))
@@ -156,13 +159,13 @@ class Plant:
 
     def modal_frequencies_hz(self, par: dict[str, float] | None = None) -> np.ndarray:
         """Clamped-hub natural frequencies of the N modes at the nominal (or given) EI, rho, l."""
-        p = dict(self._values) | dict(par or {})
+        p = dict(self.nominal) | dict(par or {})
         return self.shapes.lam**2 * np.sqrt(p["EI"] / (p["rho"] * p["l"] ** 4)) / (2 * np.pi)
 
     @property
     def values(self) -> dict[str, float]:
         """Nominal values of the tunable plant parameters."""
-        return dict(self._values)
+        return dict(self.nominal)
 
 
 def link_calibration(params: ParameterSet) -> Calibration:
@@ -173,8 +176,6 @@ def link_calibration(params: ParameterSet) -> Calibration:
     if link.calibrate:
         return calibrate(link.f_1, link.f_2, stiffness_per_mass=c2, EI=plant.EI, J_p=plant.J_p)
     mu = link.tip_mass / (rho * link.length)
-    from .beam import eigenvalues
-
     lam = eigenvalues(2, mu=mu, eta=plant.J_p / (rho * link.length**3))
     f = lam**2 * np.sqrt(c2) / link.length**2 / (2 * np.pi)
     return Calibration(length=link.length, mu=mu, rho=rho, tip_mass=link.tip_mass,
@@ -194,8 +195,6 @@ def build_plant(params: ParameterSet, *, modes: int | None = None) -> Plant:
     cal = link_calibration(params)
     n = params.link.modes if modes is None else int(modes)
     if n < 1:
-        from .errors import ParameterError
-
         raise ParameterError(f"modes: must be an integer >= 1, got {n}")
     eta = params.plant.J_p / (cal.rho * cal.length**3)
     shapes = modal_shapes(n, mu=cal.mu, eta=eta)
@@ -211,4 +210,4 @@ def build_plant(params: ParameterSet, *, modes: int | None = None) -> Plant:
     if saturated:
         values.append(("u_max", pl.u_max))
     return Plant(shapes=shapes, calibration=cal, friction_model=fp.model, saturated=saturated,
-                 _values=tuple(values))
+                 nominal=tuple(values))
