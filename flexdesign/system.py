@@ -144,11 +144,24 @@ class SymbolicSystem:
         raise KeyError(f"{self.name}: no variable named {name!r}")
 
     def parameter_vector(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
-        """Nominal parameter vector with selected entries replaced by name."""
-        p = self.p0.copy()
+        """Nominal parameter vector with selected entries replaced by name (KeyError if unknown)."""
+        return self._vector("p", self.p0, overrides)
+
+    def input_vector(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
+        """Start input vector with selected entries replaced by name (KeyError if unknown)."""
+        return self._vector("u", self.u0, overrides)
+
+    def _vector(self, kind: str, base: np.ndarray,
+                overrides: Mapping[str, float] | None) -> np.ndarray:
+        out = base.copy()
+        label = {"p": "parameter", "u": "input"}[kind]
         for key, value in (overrides or {}).items():
-            kind, i = self.index(key)
-            if kind != "p":
-                raise KeyError(f"{self.name}: {key!r} is not a parameter")
-            p[i] = value
-        return p
+            try:
+                found, i = self.index(key)
+            except KeyError:
+                found, i = "", -1
+            if found != kind:
+                raise KeyError(f"{self.name}: {key!r} is not an {label}" if kind == "u"
+                               else f"{self.name}: {key!r} is not a {label}")
+            out[i] = value
+        return out

@@ -193,12 +193,10 @@ def _reference_csv(system: SymbolicSystem, duration: float,
     from flexdesign.simulate import simulate_system
 
     names = [v.name for v in system.inputs]
-    unknown = sorted(set(inputs or {}) - set(names))
-    if unknown:
-        raise FmuInputError(f"reference_inputs: {system.name} has no inputs {unknown}")
-    u = system.u0.copy()
-    for name, value in (inputs or {}).items():
-        u[names.index(name)] = float(value)
+    try:
+        u = system.input_vector(inputs)
+    except KeyError as exc:
+        raise FmuInputError(f"reference_inputs: {exc.args[0]}") from None
     try:
         t, _, y = simulate_system(system, duration=duration, dt_out=REFERENCE_INTERVAL, u=u)
     except RuntimeError as exc:

@@ -505,13 +505,10 @@ def compare_with_simulation(fmu_path: Path, system: SymbolicSystem, *, duration:
         p = system.parameter_vector(parameters)
     except KeyError as exc:
         raise FmuInputError(f"parameters: {exc.args[0]}") from None
-    input_names = [v.name for v in system.inputs]
-    unknown_inputs = sorted(set(inputs or {}) - set(input_names))
-    if unknown_inputs:
-        raise FmuInputError(f"inputs: {system.name} has no inputs {unknown_inputs}")
-    u = system.u0.copy()
-    for name, value in (inputs or {}).items():
-        u[input_names.index(name)] = float(value)
+    try:
+        u = system.input_vector(inputs)
+    except KeyError as exc:
+        raise FmuInputError(f"inputs: {exc.args[0]}") from None
 
     problems = validate_fmu_file(fmu_path)
     notes: list[str] = []
