@@ -80,16 +80,19 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _comparison_table(metrics: dict) -> str:
+    def worst(values: list[float], unit: str) -> str:
+        return f"{max(values):.4f} {unit}" if values else "-"
+
     rows = [("controller", "dwell |e| max", "dwell |e| end", "move |e| max", "u rms", "u >50Hz rms",
              "dwell |w''0|")]
     for name, m in metrics["controllers"].items():
-        rows.append((name, f"{max(m['dwell_error_max_rad'], default=float('nan')):.4f} rad",
-                     f"{max(m['dwell_error_final_rad'], default=float('nan')):.4f} rad",
-                     f"{max(m['move_error_max_rad']):.4f} rad", f"{m['control_rms_V']:.3f} V",
-                     f"{m['control_hf_rms_V']:.3f} V",
-                     "-" if m["curvature_dwell_max"] is None else f"{m['curvature_dwell_max']:.4f} 1/m"))
+        curv = m["curvature_dwell_max"]
+        rows.append((name, worst(m["dwell_error_max_rad"], "rad"),
+                     worst(m["dwell_error_final_rad"], "rad"), worst(m["move_error_max_rad"], "rad"),
+                     f"{m['control_rms_V']:.3f} V", f"{m['control_hf_rms_V']:.3f} V",
+                     "-" if curv is None else f"{curv:.4f} 1/m"))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
 

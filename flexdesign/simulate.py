@@ -173,6 +173,9 @@ def simulate(params: ParameterSet, *, controller: str = "adaptive", duration: fl
                         substeps=substeps)
     p = _parameter_vector(loop.parameters, overrides)
     n = int(round(duration / loop.period))
+    if n < 1:
+        raise ParameterError(f"duration: must be at least one sampling period ({loop.period:g} s), "
+                             f"got {duration:g}")
     chunk = min(_CHUNK, n)
     fun = _chunk_function(loop, chunk)
     compile_time = time.perf_counter() - t0

@@ -66,6 +66,8 @@ def test_bad_simulation_options():
     params = load_preset()
     with pytest.raises(ParameterError, match="duration: must be a finite number > 0"):
         simulate(params, duration=-1)
+    with pytest.raises(ParameterError, match=r"duration: must be at least one sampling period"):
+        simulate(params, duration=0.0004)
     with pytest.raises(ParameterError, match="mode: must be 'sampled' or 'continuous'"):
         simulate(params, duration=1, mode="fast")
     with pytest.raises(ParameterError, match="controller: 'pid' is not one of"):
