@@ -140,7 +140,7 @@ def write_outputs(result: ExperimentResult, out_dir: Path) -> list[Path]:
     if "adaptive" in result.runs:
         paths.append(save_figure(figure3_plot(result.runs["adaptive"], result.params),
                                  out_dir / "figure3.png"))
-    paths.append(save_figure(comparison_plot(result.runs), out_dir / "comparison.png"))
+    paths.append(save_figure(comparison_plot(result.runs, result.params), out_dir / "comparison.png"))
     csv_path = out_dir / "timeseries.csv"
     write_atomic(csv_path, _timeseries_csv(result))
     json_path = out_dir / "metrics.json"

@@ -17,14 +17,22 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from .files import write_atomic  # noqa: E402
-from .params import ParameterSet  # noqa: E402
+from .params import ParameterSet, TrajectoryParams  # noqa: E402
 from .simulate import SimulationResult  # noqa: E402
+from .trajectory import segments  # noqa: E402
 
 __all__ = ["figure3_plot", "comparison_plot", "save_figure"]
 
 _LABELS = {"adaptive": "adaptive (filtered, friction comp.)",
            "no_friction_compensation": "no friction compensation",
            "unfiltered": "adaptive, unfiltered"}
+
+
+def _shade_dwells(axes, traj: TrajectoryParams, duration: float) -> None:
+    """Shade the dwell intervals (desired trajectory at rest) on every axis."""
+    for ax in axes:
+        for a, b in segments(traj, duration).dwells:
+            ax.axvspan(a, b, color="0.92", lw=0, zorder=0)
 
 
 def figure3_plot(run: SimulationResult, params: ParameterSet) -> Figure:
@@ -63,12 +71,14 @@ def figure3_plot(run: SimulationResult, params: ParameterSet) -> Figure:
         ax.set_xlabel("t [s]")
     for ax in a:
         ax.grid(alpha=0.3)
-    fig.suptitle(f"{_LABELS.get(run.controller, run.controller)} - {run.mode} simulation")
+    _shade_dwells(a, params.trajectory, float(t[-1]))
+    fig.suptitle(f"{_LABELS.get(run.controller, run.controller)} - {run.mode} simulation "
+                 "(shaded: dwells)")
     return fig
 
 
-def comparison_plot(runs: Mapping[str, SimulationResult]) -> Figure:
-    """Tracking error and control signal of several controllers."""
+def comparison_plot(runs: Mapping[str, SimulationResult], params: ParameterSet) -> Figure:
+    """Tracking error and control signal of several controllers (dwells shaded)."""
     fig, (ax_e, ax_u) = plt.subplots(2, 1, figsize=(12, 8), sharex=True, layout="constrained")
     for name, run in runs.items():
         ax_e.plot(run.t, run["e"], lw=1, label=_LABELS.get(name, name))
@@ -79,7 +89,10 @@ def comparison_plot(runs: Mapping[str, SimulationResult]) -> Figure:
     ax_e.legend(loc="upper right")
     for ax in (ax_e, ax_u):
         ax.grid(alpha=0.3)
-    fig.suptitle("controllers compared on the same plant, trajectory and sensor noise")
+    last = next(iter(runs.values())).t[-1] if runs else 0.0
+    _shade_dwells((ax_e, ax_u), params.trajectory, float(last))
+    fig.suptitle("controllers compared on the same plant, trajectory and sensor noise "
+                 "(shaded: dwells)")
     return fig
 
 
