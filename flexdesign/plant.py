@@ -162,11 +162,6 @@ class Plant:
         p = dict(self.nominal) | dict(par or {})
         return self.shapes.lam**2 * np.sqrt(p["EI"] / (p["rho"] * p["l"] ** 4)) / (2 * np.pi)
 
-    @property
-    def values(self) -> dict[str, float]:
-        """Nominal values of the tunable plant parameters."""
-        return dict(self.nominal)
-
 
 def link_calibration(params: ParameterSet) -> Calibration:
     """Calibration of the link: from the configured length/tip mass, or from f_1, f_2."""
