@@ -70,10 +70,11 @@ import numpy as np
 
 from flexdesign.closedloop import controller_system, plant_system
 from flexdesign.controller import ESTIMATES
+from flexdesign.errors import ParameterError
 from flexdesign.params import ParameterSet
 from flexdesign.plant import Plant, build_plant
 from flexdesign.sensors import measure, sensor_state_variables
-from flexdesign.system import SymbolicSystem
+from flexdesign.system import SymbolicSystem, override_vector
 from flexdesign.trajectory import reference
 
 from .errors import AnalysisInputError, OperatingPointError
@@ -243,23 +244,18 @@ def _functions(params: ParameterSet, modes: int | None, controller: str) -> _Fun
 
 def _parameter_vectors(f: _Functions, overrides: Mapping[str, float] | None
                        ) -> tuple[np.ndarray, np.ndarray]:
-    pp, pc = f.plant_system.p0.copy(), f.controller_system.p0.copy()
-    pnames = [v.name for v in f.plant_system.parameters]
-    cnames = [v.name for v in f.controller_system.parameters]
-    for key, value in (overrides or {}).items():
-        tables = [(pnames, pp, f.plant_system.parameters), (cnames, pc, f.controller_system.parameters)]
-        hit = [(names, vec, table) for names, vec, table in tables if key in names]
-        if not hit:
-            raise AnalysisInputError(f"overrides: unknown parameter {key!r} (plant: {', '.join(pnames)}; "
-                                     f"controller: {', '.join(cnames)})")
-        for names, vec, table in hit:
-            var = table[names.index(key)]
-            if isinstance(value, bool) or not isinstance(value, int | float) \
-                    or not var.admits(float(value)):
-                raise AnalysisInputError(f"overrides.{key}: {value!r} is outside the admissible range "
-                                         f"of {var.description}")
-            vec[names.index(key)] = float(value)
-    return pp, pc
+    plant, ctrl = f.plant_system.parameters, f.controller_system.parameters
+    pnames, cnames = {v.name for v in plant}, {v.name for v in ctrl}
+    overrides = dict(overrides or {})
+    unknown = sorted(set(overrides) - pnames - cnames)
+    if unknown:
+        raise AnalysisInputError(f"overrides: unknown parameter {unknown[0]!r} (plant: "
+                                 f"{', '.join(sorted(pnames))}; controller: {', '.join(sorted(cnames))})")
+    try:
+        return (override_vector(plant, {k: v for k, v in overrides.items() if k in pnames}),
+                override_vector(ctrl, {k: v for k, v in overrides.items() if k in cnames}))
+    except ParameterError as exc:
+        raise AnalysisInputError(str(exc)) from None
 
 
 def _newton(fun, x0: float, *, iterations: int = 30) -> float:

@@ -26,7 +26,7 @@ from .compile import compile_function
 from .errors import ParameterError, SimulationDiverged
 from .params import ParameterSet
 from .sensors import quantise
-from .system import SymbolicSystem
+from .system import SymbolicSystem, override_vector
 
 __all__ = ["SimulationResult", "simulate", "simulate_system", "BOUNDS"]
 
@@ -171,7 +171,7 @@ def simulate(params: ParameterSet, *, controller: str = "adaptive", duration: fl
     t0 = time.perf_counter()
     loop = sampled_loop(params, controller=controller, modes=modes, ideal=ideal,
                         substeps=substeps)
-    p = _parameter_vector(loop.parameters, overrides)
+    p = override_vector(loop.parameters, overrides)
     n = int(round(duration / loop.period))
     if n < 1:
         raise ParameterError(f"duration: must be at least one sampling period ({loop.period:g} s), "
@@ -216,19 +216,6 @@ def simulate(params: ParameterSet, *, controller: str = "adaptive", duration: fl
                             mode="sampled", wall_time_s=wall, compile_time_s=compile_time)
 
 
-def _parameter_vector(table, overrides: Mapping[str, float] | None) -> np.ndarray:
-    p = np.array([v.value for v in table], dtype=float)
-    names = [v.name for v in table]
-    for key, value in (overrides or {}).items():
-        if key not in names:
-            raise ParameterError(f"overrides: unknown parameter {key!r}")
-        var = table[names.index(key)]
-        if not var.admits(float(value)):
-            raise ParameterError(f"overrides.{key}: {value!r} is outside the admissible range")
-        p[names.index(key)] = float(value)
-    return p
-
-
 def simulate_system(system: SymbolicSystem, *, duration: float, dt_out: float,
                     p: np.ndarray | None = None, x0: np.ndarray | None = None,
                     u: np.ndarray | None = None, rtol: float = 1e-9,
@@ -266,7 +253,7 @@ def _simulate_continuous(params: ParameterSet, *, controller: str, duration: flo
                          ) -> SimulationResult:
     t0 = time.perf_counter()
     system = closed_loop_system(params, controller=controller, modes=modes)
-    p = _parameter_vector(system.parameters, overrides)
+    p = override_vector(system.parameters, overrides)
     compile_time = time.perf_counter() - t0
     start = time.perf_counter()
     try:

@@ -12,13 +12,16 @@ and :mod:`fmu` exports them with ``casadi.DaeBuilder``.  Nothing downstream re-t
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import difflib
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["Variable", "SymbolicSystem"]
+from .errors import ParameterError
+
+__all__ = ["Variable", "SymbolicSystem", "override_vector"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +60,32 @@ class Variable:
             if value < self.min or (self.min_exclusive and value == self.min):
                 return False
         return self.max is None or value <= self.max
+
+
+def override_vector(table: Sequence[Variable], overrides: Mapping[str, float] | None, *,
+                    label: str = "overrides") -> np.ndarray:
+    """Values of ``table`` (start/nominal) with entries replaced by name, each checked.
+
+    Raises
+    ------
+    ParameterError
+        An unknown name, a non-number, or a value outside the variable's admissible range; the
+        message names ``label.name`` and the rule.
+    """
+    out = np.array([v.value for v in table], dtype=float)
+    names = [v.name for v in table]
+    for key, value in (overrides or {}).items():
+        if key not in names:
+            close = difflib.get_close_matches(key, names, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ParameterError(f"{label}: unknown name {key!r}{hint}")
+        var = table[names.index(key)]
+        if isinstance(value, bool) or not isinstance(value, int | float) \
+                or not var.admits(float(value)):
+            raise ParameterError(f"{label}.{key}: {value!r} is outside the admissible range of "
+                                 f"{var.description}")
+        out[names.index(key)] = float(value)
+    return out
 
 
 @dataclass(frozen=True)
@@ -144,24 +173,9 @@ class SymbolicSystem:
         raise KeyError(f"{self.name}: no variable named {name!r}")
 
     def parameter_vector(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
-        """Nominal parameter vector with selected entries replaced by name (KeyError if unknown)."""
-        return self._vector("p", self.p0, overrides)
+        """Nominal parameter vector with entries replaced by name (see :func:`override_vector`)."""
+        return override_vector(self.parameters, overrides, label="parameters")
 
     def input_vector(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
-        """Start input vector with selected entries replaced by name (KeyError if unknown)."""
-        return self._vector("u", self.u0, overrides)
-
-    def _vector(self, kind: str, base: np.ndarray,
-                overrides: Mapping[str, float] | None) -> np.ndarray:
-        out = base.copy()
-        label = {"p": "parameter", "u": "input"}[kind]
-        for key, value in (overrides or {}).items():
-            try:
-                found, i = self.index(key)
-            except KeyError:
-                found, i = "", -1
-            if found != kind:
-                raise KeyError(f"{self.name}: {key!r} is not an {label}" if kind == "u"
-                               else f"{self.name}: {key!r} is not a {label}")
-            out[i] = value
-        return out
+        """Start input vector with entries replaced by name (see :func:`override_vector`)."""
+        return override_vector(self.inputs, overrides, label="inputs")

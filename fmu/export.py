@@ -32,7 +32,7 @@ from typing import Any
 
 import casadi as ca
 
-from flexdesign.system import SymbolicSystem, Variable
+from flexdesign.system import SymbolicSystem, Variable, override_vector
 from fmu.errors import FmuExportError, FmuInputError, FmuValidationError
 from fmu.guard import GuardEntry, guard_header, patch_wrapper
 from fmu.model_description import declared_variables, repair_model_description
@@ -193,10 +193,7 @@ def _reference_csv(system: SymbolicSystem, duration: float,
     from flexdesign.simulate import simulate_system
 
     names = [v.name for v in system.inputs]
-    try:
-        u = system.input_vector(inputs)
-    except KeyError as exc:
-        raise FmuInputError(f"reference_inputs: {exc.args[0]}") from None
+    u = override_vector(system.inputs, inputs, label="reference_inputs")
     try:
         t, _, y = simulate_system(system, duration=duration, dt_out=REFERENCE_INTERVAL, u=u)
     except RuntimeError as exc:

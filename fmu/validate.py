@@ -501,14 +501,8 @@ def compare_with_simulation(fmu_path: Path, system: SymbolicSystem, *, duration:
     if unknown and not skip_missing:
         raise FmuInputError(f"tolerances: {system.name} has no outputs {unknown}")
     tols = {k: v for k, v in tols.items() if k in output_names}
-    try:
-        p = system.parameter_vector(parameters)
-    except KeyError as exc:
-        raise FmuInputError(f"parameters: {exc.args[0]}") from None
-    try:
-        u = system.input_vector(inputs)
-    except KeyError as exc:
-        raise FmuInputError(f"inputs: {exc.args[0]}") from None
+    p = system.parameter_vector(parameters)
+    u = system.input_vector(inputs)
 
     problems = validate_fmu_file(fmu_path)
     notes: list[str] = []

@@ -74,7 +74,7 @@ def test_bad_simulation_options():
         simulate(params, controller="pid", duration=1)
     with pytest.raises(ParameterError, match="overrides.k_m: .* outside the admissible range"):
         simulate(params, duration=1, overrides={"k_m": -1.0})
-    with pytest.raises(ParameterError, match="overrides: unknown parameter 'km'"):
+    with pytest.raises(ParameterError, match="overrides: unknown name 'km' \\(did you mean 'k_m'\\?\\)"):
         simulate(params, duration=1, overrides={"km": 1.0})
 
 

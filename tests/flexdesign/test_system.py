@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from flexdesign.closedloop import closed_loop_system, plant_system
+from flexdesign.errors import ParameterError
 from flexdesign.params import load_preset
 
 
@@ -15,10 +16,14 @@ def test_vectors_by_name_and_errors():
     assert u[0] == 3.0 and u[1] == 0.0
     p = system.parameter_vector({"EI": 7.0})
     assert p[system.index("EI")[1]] == 7.0
-    with pytest.raises(KeyError, match="'EI' is not an input"):
+    with pytest.raises(ParameterError, match="inputs: unknown name 'EI'"):
         system.input_vector({"EI": 1.0})
-    with pytest.raises(KeyError, match="'u' is not a parameter"):
+    with pytest.raises(ParameterError, match="parameters: unknown name 'u'"):
         system.parameter_vector({"u": 1.0})
+    with pytest.raises(ParameterError, match=r"parameters\.EI: -1\.0 is outside the admissible range"):
+        system.parameter_vector({"EI": -1.0})
+    with pytest.raises(ParameterError, match=r"inputs\.u: nan is outside"):
+        system.input_vector({"u": float("nan")})
     with pytest.raises(KeyError, match="no variable named 'nope'"):
         system.index("nope")
 
