@@ -16,7 +16,7 @@ import difflib
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -62,6 +62,7 @@ class FieldInfo:
     rule: str
     choices: tuple[str, ...] = ()
     max_count: int | None = None
+    optional: bool = False  # NaN (the preset's "not set") is accepted and means "derive it"
 
     @property
     def min(self) -> float | None:
@@ -117,6 +118,8 @@ def _check_value(section: str, name: str, info: FieldInfo, value: Any) -> Any:
         raise ParameterError(f"{key}: expected a number, got {type(value).__name__} {value!r}")
     value = float(value)
     if math.isnan(value):
+        if info.optional:
+            return value
         raise ParameterError(f"{key}: must not be NaN")
     if math.isinf(value) and rule != "positive_or_inf":
         raise ParameterError(f"{key}: must be finite, got {value}")
@@ -177,21 +180,11 @@ class LinkParams(_Validated):
     f_1: float = _f("Hz", "first clamped-hub natural frequency of link + payload (calibration)")
     f_2: float = _f("Hz", "second clamped-hub natural frequency of link + payload (calibration)")
     modes: int = _f("1", "number of assumed modes N", "count", max_count=12)
-    length: float = _f("m", "link length l (calibrated when nan)", "any")
-    tip_mass: float = _f("V.s2/m", "payload mass M_p* (calibrated when nan)", "any")
+    length: float = _f("m", "link length l (calibrated when unset)", optional=True)
+    tip_mass: float = _f("V.s2/m", "payload mass M_p* (calibrated when unset)", "nonnegative",
+                         optional=True)
 
-    def __post_init__(self) -> None:
-        # length/tip_mass are optional: NaN means "calibrate"; a given value must be positive.
-        for name, rule in (("length", "positive"), ("tip_mass", "nonnegative")):
-            value = getattr(self, name)
-            if not (isinstance(value, float) and math.isnan(value)):
-                info = replace(field_info(LinkParams, name), rule=rule)
-                object.__setattr__(self, name, _check_value("link", name, info, value))
-        for f in fields(self):
-            if f.name in ("length", "tip_mass"):
-                continue
-            value = _check_value("link", f.name, f.metadata["info"], getattr(self, f.name))
-            object.__setattr__(self, f.name, value)
+    def _check(self) -> None:
         if not self.f_2 > self.f_1:
             raise ParameterError(f"link.f_2: must be > link.f_1 ({self.f_1:g} Hz), got {self.f_2:g}")
         if math.isnan(self.length) != math.isnan(self.tip_mass):

@@ -60,6 +60,8 @@ def test_user_toml_overrides_a_subset(tmp_path):
         ("[trajectory]\nt_m = 4\n", r"trajectory\.t_f: must be > trajectory\.t_m"),
         ("[plant]\nzeta = 1.5\n", r"plant\.zeta: must satisfy 0 <= value < 1"),
         ("[link]\nlength = 0.3\n", r"link\.length, link\.tip_mass: set both or neither"),
+        ("[link]\nlength = -0.3\ntip_mass = 1.0\n", r"link\.length: must be > 0"),
+        ("[link]\nlength = 0.3\ntip_mass = -1.0\n", r"link\.tip_mass: must be >= 0"),
         ("[plant]\nEI = inf\n", r"plant\.EI: must be finite"),
         ("[controller]\nGamma = 3\n", r"controller\.Gamma: expected a table"),
         ("[plant\nEI = 1\n", r"not valid TOML"),
