@@ -58,6 +58,13 @@ def _warm_up(backend, base, runs, options, evaluators) -> float:
     return time.perf_counter() - start
 
 
+def _in_worker_s(timings) -> float:
+    """Seconds spent inside the workers on the runs (parameter set, simulation, metrics,
+    evaluators), summed over the runs."""
+    return float(sum(np.sum(timings.column(c).to_numpy()) for c in timings.column_names
+                     if c != "run"))
+
+
 def _spin(n: int) -> float:
     start = time.perf_counter()
     x = 0
@@ -130,6 +137,14 @@ def main() -> None:
     capacity = _parallel_capacity(args.workers)
     print(f"machine_parallel_capacity_cores: {capacity:.2f} of {args.workers} (CPU-bound spin test, "
           "measured now)")
+    # where a parallel backend loses against the serial one: runs that are slower inside the
+    # workers (cores contended) or workers that wait (dispatch, stragglers at the end)
+    serial_run = _in_worker_s(serial.timings) / args.runs
+    for name in ("local_parallel", "dask"):
+        busy = _in_worker_s(results[name].timings)
+        print(f"{name}: in-worker time per run {1e3 * busy / args.runs:.2f} ms "
+              f"({busy / args.runs / serial_run:.2f} x serial), workers busy "
+              f"{busy / (args.workers * results[name].wall_time_s):.0%} of the wall time")
     eff = {n: rates[n] / (args.workers * rates["serial"]) for n in ("local_parallel", "dask")}
     print(f"efficiency: local_parallel {eff['local_parallel']:.2f}, dask {eff['dask']:.2f} "
           f"({args.workers} workers)")

@@ -134,14 +134,14 @@ def test_bad_input():
 
 
 def test_a_gain_margin_far_above_the_requirement_converges_relatively():
-    # A plant of the tuning study's uncertainty under examples/tuned_gains.toml: the continuous
-    # loop's gain margin is ~71 dB and moves from 72.14 to 71.21 dB between N = 6 and N = 7.
-    # With only the absolute 0.5 dB tolerance that loop is "not converged" by N = 8, although no
-    # verdict depends on it; 5 % of |GM| accepts it, while a margin near 6 dB still gets 0.5 dB.
-    from pathlib import Path
-
-    config = Path(__file__).parents[2] / "examples" / "tuned_gains.toml"
-    params = load_params(config).with_overrides({
+    # A plant of the tuning study's uncertainty under a gain set an earlier tuning run produced:
+    # the continuous loop's gain margin is ~71 dB and moves from 72.14 to 71.21 dB between N = 6
+    # and N = 7. With only the absolute 0.5 dB tolerance that loop is "not converged" by N = 8,
+    # although no verdict depends on it; 5 % of |GM| accepts it, while a margin near 6 dB still
+    # gets 0.5 dB.
+    params = PARAMS.with_overrides({
+        "controller": {"k": 22.34, "k_m": 0.06466, "k_r": 0.1269, "K_r": 0.01876, "T": 0.03534,
+                       "k_D": 36.7, "gamma_1": 0.01305, "Gamma": {"F_C": 114.4}},
         "plant": {"F_C": 5.620965293670553, "F_SC": 0.9101839928793225, "F_V": 0.8165276192688897,
                   "zeta": 0.011248213222027745},
         "link": {"tip_mass": 2.2217585285152737, "length": 0.3337773020590265},
