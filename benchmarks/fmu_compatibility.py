@@ -113,3 +113,7 @@ def _libcosim_rows(params, duration: float, tmp: Path) -> None:
         text, agree = _compare(run, name, reference, duration)
         print(f"| {what} | 2.0 | CS | sampled | {len(parse)} (FMI Library) | {label} | "
               f"{text}{note} | {'pass' if agree and not parse else 'FAIL'} |")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
