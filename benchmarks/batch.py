@@ -58,11 +58,11 @@ def _warm_up(backend, base, runs, options, evaluators) -> float:
     return time.perf_counter() - start
 
 
-def _in_worker_s(timings) -> float:
-    """Seconds spent inside the workers on the runs (parameter set, simulation, metrics,
-    evaluators), summed over the runs."""
-    return float(sum(np.sum(timings.column(c).to_numpy()) for c in timings.column_names
-                     if c != "run"))
+def _split(timings) -> dict[str, float]:
+    """Mean seconds per run inside the worker, by part (parameter set, simulation, metrics,
+    evaluators)."""
+    return {c.removeprefix("time_").removesuffix("_s"): float(np.mean(timings.column(c).to_numpy()))
+            for c in timings.column_names if c != "run"}
 
 
 def _spin(n: int) -> float:
@@ -123,9 +123,8 @@ def main() -> None:
               f"(backend start {started:.2f} s, warm-up {warm:.2f} s, not timed)")
 
     serial = results["serial"]
-    t = serial.timings
-    split = {c.removeprefix("time_").removesuffix("_s"): float(np.mean(t.column(c).to_numpy()))
-             for c in t.column_names if c != "run"}
+    split = _split(serial.timings)
+    serial_run = sum(split.values())
     per_run = serial.wall_time_s / args.runs
     split["overhead"] = per_run - sum(split.values())
     print(f"per-run time split (serial, ms): total {1e3 * per_run:.2f} = "
@@ -139,12 +138,11 @@ def main() -> None:
           "measured now)")
     # where a parallel backend loses against the serial one: runs that are slower inside the
     # workers (cores contended) or workers that wait (dispatch, stragglers at the end)
-    serial_run = _in_worker_s(serial.timings) / args.runs
     for name in ("local_parallel", "dask"):
-        busy = _in_worker_s(results[name].timings)
-        print(f"{name}: in-worker time per run {1e3 * busy / args.runs:.2f} ms "
-              f"({busy / args.runs / serial_run:.2f} x serial), workers busy "
-              f"{busy / (args.workers * results[name].wall_time_s):.0%} of the wall time")
+        run = sum(_split(results[name].timings).values())
+        print(f"{name}: in-worker time per run {1e3 * run:.2f} ms ({run / serial_run:.2f} x "
+              f"serial), workers busy "
+              f"{run * args.runs / (args.workers * results[name].wall_time_s):.0%} of the wall time")
     eff = {n: rates[n] / (args.workers * rates["serial"]) for n in ("local_parallel", "dask")}
     print(f"efficiency: local_parallel {eff['local_parallel']:.2f}, dask {eff['dask']:.2f} "
           f"({args.workers} workers)")
