@@ -40,11 +40,16 @@ How the rows are computed
 Each operating point is linearised once, at the cap N (``max_modes``, or N itself for a fixed-N
 check when it is larger), and the loops of every N visited are that model truncated to N modes
 (:mod:`flexdesign.analysis.truncation`: the first N assumed modes do not depend on N, so this is
-exact up to rounding).  Each loop is then analysed from its matrices
-(:func:`flexdesign.analysis.margins.analyse_loop_matrices`): one eigendecomposition of the closed
-loop for the poles, the verdict and the names of the poles, and the crossovers from two
-eigenvalue problems of the loop's size (:mod:`flexdesign.analysis.crossovers`) instead of
-frequency sweeps; no ``control.StateSpace`` is built per N.  A fixed-N check truncates the cap
+exact up to rounding).  Each loop is then analysed from its matrices: the eigenvalues of the
+closed loop for the verdict, and the crossovers from two eigenvalue problems of the loop's size
+(:mod:`flexdesign.analysis.crossovers`) instead of frequency sweeps; no ``control.StateSpace`` is
+built per N.  What the poles are - the eigenvectors, the energy shares, the assignment of the
+modes - is computed only when a failure's text or a verdict's ``worst_pole`` is read
+(:class:`~flexdesign.analysis.margins.PoleNames`, :class:`Instability`): a study that needs the
+verdicts (``tune``, ``robustness``) never pays for it.  Likewise each loop of a row is analysed
+when it is first read (:class:`LazyVerdicts`): a window of the convergence study stops at the
+first figure that moves, so the rows below the N used are mostly never analysed unless the table
+is read (``flexdesign check`` prints it, so it reads them all).  A fixed-N check truncates the cap
 model too, so its verdicts are those of a converged check with the same cap at that N, bit for
 bit.  The reference computation - a linearisation per N and margins from frequency sweeps
 (:func:`flexdesign.analysis.margins.analyse_point`), ``_sweep_rows`` - gives the same verdicts and
@@ -59,20 +64,22 @@ computation in the same run.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 
 from flexdesign import defaults
 from flexdesign.params import MAX_MODES, ParameterSet
 
+from .crossovers import eigenvalues
 from .errors import AnalysisInputError
 from .lag import loop_lag_margin
 from .linearize import POINTS
-from .margins import LoopAnalysis, analyse_loop_matrices, analyse_point
+from .margins import LoopAnalysis, Margins, PoleNames, Stability, analyse_point, eigen_margins, stability
 from .truncation import loop_family
 
 __all__ = ["DEFAULT_MIN_PHASE_MARGIN_DEG", "DEFAULT_MIN_GAIN_MARGIN_DB", "DEFAULT_MAX_MODES",
-           "Tolerances", "DEFAULT_TOLERANCES", "LoopVerdict", "ConvergenceRow", "CheckResult",
+           "Tolerances", "DEFAULT_TOLERANCES", "Instability", "LoopVerdict", "LazyVerdicts",
+           "ConvergenceRow", "CheckResult",
            "check_stability", "convergence_plot"]
 
 #: Default required phase margin, deg (:data:`flexdesign.defaults.MIN_PHASE_MARGIN_DEG`).
@@ -139,6 +146,46 @@ DEFAULT_TOLERANCES = Tolerances()
 
 
 @dataclass(frozen=True)
+class Instability:
+    """The stability failure of a loop, whose text names the pole that decides it.
+
+    Naming the pole needs the closed loop's eigenvectors (:class:`~flexdesign.analysis.margins.PoleNames`),
+    which the verdict, the margins and the convergence do not, so the text is formed when the
+    failure is read (:attr:`LoopVerdict.failures`), not when the loop is checked.
+
+    Attributes
+    ----------
+    where : str
+        Point and loop, as the failure names them.
+    marginal : bool
+        Marginally stable (else unstable).
+    sampled : bool
+        A sampled loop (the pole is given by |z|, else by Re(s)).
+    """
+
+    where: str
+    marginal: bool
+    sampled: bool
+
+    def text(self, names) -> str:
+        """The failure, with the worst pole named from ``names`` (a
+        :class:`~flexdesign.analysis.margins.PoleNames` or a
+        :class:`~flexdesign.analysis.margins.LoopAnalysis`)."""
+        worst = names.worst_pole
+        what = (f"pole |z| = {abs(worst):.6g}" if self.sampled else f"pole Re(s) = {worst.real:.4g} 1/s")
+        mode = [mp for mp in names.modes if worst in (mp.eigenvalue, mp.eigenvalue.conjugate())]
+        if mode:
+            extra = (f"; mode {mode[0].mode} (clamped {mode[0].open_loop_frequency_hz:.1f} Hz) at "
+                     f"{mode[0].frequency_hz:.1f} Hz has damping {mode[0].damping:.3g}")
+            if mode[0].hub_share > 0.5:
+                extra += f", mostly hub motion (hub {100 * mode[0].hub_share:.0f} % of its energy)"
+        else:
+            extra = f"; {names.worst_pole_description}"
+        return f"{self.where}: closed loop {'marginally stable' if self.marginal else 'unstable'} " \
+               f"({what}{extra})"
+
+
+@dataclass(frozen=True)
 class LoopVerdict:
     """Check of one loop at one operating point for one number of modes.
 
@@ -156,15 +203,14 @@ class LoopVerdict:
         Smallest damping ratio of the oscillatory closed-loop poles (sampled loop: of ln(z) / h).
     max_abs_z : float or None
         Spectral radius of the sampled closed loop (None for the continuous loop).
-    worst_pole : str
-        What the pole that decides stability is (a link mode by the open-loop mode it continues
-        from, hub motion, or a controller/sensor state).
-    failures : tuple of str
-        Reasons this loop fails (empty when it passes).
+    reasons : tuple of (str or Instability)
+        Why this loop fails (empty when it passes); :attr:`failures` is their text.
     lag_margin_s : float or None
         Largest first-order lag at the plant input with which the loop still passes, s
         (:mod:`flexdesign.analysis.lag`; 0 when it fails, None when not computed or when no lag
         up to 1 s breaks it).
+    names : PoleNames or LoopAnalysis
+        What the closed-loop poles are (read by :attr:`failures` and :attr:`worst_pole` only).
     """
 
     point: str
@@ -176,9 +222,69 @@ class LoopVerdict:
     delay_margin_s: float | None
     least_damping: float | None
     max_abs_z: float | None
-    worst_pole: str
-    failures: tuple[str, ...]
+    reasons: tuple[str | Instability, ...]
     lag_margin_s: float | None = None
+    names: object = field(default=None, repr=False, compare=False)
+
+    @property
+    def failures(self) -> tuple[str, ...]:
+        """Reasons this loop fails, as text (empty when it passes)."""
+        return tuple(r if isinstance(r, str) else r.text(self.names) for r in self.reasons)
+
+    @property
+    def worst_pole(self) -> str:
+        """What the pole that decides stability is (a link mode by the open-loop mode it
+        continues from, hub motion, or a controller/sensor state)."""
+        return self.names.worst_pole_description
+
+
+class LazyVerdicts(Sequence):
+    """The verdicts of one row of the convergence table, each computed when first read.
+
+    The convergence study compares the rows loop by loop and stops a window at the first figure
+    that moves, so the rows below the N used are mostly left unread by a study (``tune``,
+    ``robustness``), which needs the verdicts at the N used only; the table, the report and the
+    summary read them all.  A read sequence behaves as the tuple of its verdicts (equality,
+    pickling).
+
+    Parameters
+    ----------
+    count : int
+        Number of verdicts.
+    compute : callable
+        ``compute(j)`` -> the verdict at position ``j``.
+    """
+
+    def __init__(self, count: int, compute: Callable[[int], LoopVerdict]) -> None:
+        self._items: list[LoopVerdict | None] = [None] * count
+        self._compute: Callable[[int], LoopVerdict] | None = compute
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __getitem__(self, j):
+        if isinstance(j, slice):
+            return tuple(self[i] for i in range(*j.indices(len(self))))
+        if not -len(self) <= j < len(self):
+            raise IndexError(f"verdict {j} of {len(self)}")
+        j %= len(self)
+        item = self._items[j]
+        if item is None:
+            item = self._items[j] = self._compute(j)
+            if all(x is not None for x in self._items):
+                self._compute = None  # every verdict read: the loop families can go
+        return item
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Sequence) and tuple(self) == tuple(other)
+
+    __hash__ = None
+
+    def __repr__(self) -> str:
+        return repr(tuple(self))
+
+    def __reduce__(self):
+        return (tuple, (tuple(self),))
 
 
 @dataclass(frozen=True)
@@ -191,18 +297,18 @@ class ConvergenceRow:
         N.
     highest_mode_hz : float
         Clamped-hub frequency of mode N, Hz.
-    verdicts : tuple of LoopVerdict
-        Per point and loop.
+    verdicts : sequence of LoopVerdict
+        Per point and loop (a tuple, or in the check's rows a :class:`LazyVerdicts`).
     """
 
     modes: int
     highest_mode_hz: float
-    verdicts: tuple[LoopVerdict, ...]
+    verdicts: Sequence[LoopVerdict]
 
     @property
     def passed(self) -> bool:
         """No loop fails at this N."""
-        return not any(v.failures for v in self.verdicts)
+        return not any(v.reasons for v in self.verdicts)
 
 
 @dataclass(frozen=True)
@@ -335,35 +441,33 @@ def _count(name: str, value: object, low: int) -> int:
     return value
 
 
-def _verdict(point: str, la: LoopAnalysis, label: str, modes: int, min_pm: float, min_gm: float,
-             describe: str) -> LoopVerdict:
-    m = la.margins
-    fails = []
+def _verdict(point: str, label: str, modes: int, stab: Stability, m: Margins, names, *,
+             dt: float, min_pm: float, min_gm: float, describe: str) -> LoopVerdict:
+    """The verdict of one loop from its stability, margins and pole names (``names``: a
+    :class:`~flexdesign.analysis.margins.PoleNames`, or the reference's
+    :class:`~flexdesign.analysis.margins.LoopAnalysis`)."""
+    fails: list[str | Instability] = []
     where = f"{point}, {describe}"
-    if not la.stability.stable:
-        worst = la.worst_pole
-        what = (f"pole |z| = {abs(worst):.6g}" if la.dt else f"pole Re(s) = {worst.real:.4g} 1/s")
-        mode = [mp for mp in la.modes if worst in (mp.eigenvalue, mp.eigenvalue.conjugate())]
-        if mode:
-            extra = (f"; mode {mode[0].mode} (clamped {mode[0].open_loop_frequency_hz:.1f} Hz) at "
-                     f"{mode[0].frequency_hz:.1f} Hz has damping {mode[0].damping:.3g}")
-            if mode[0].hub_share > 0.5:
-                extra += f", mostly hub motion (hub {100 * mode[0].hub_share:.0f} % of its energy)"
-        else:
-            extra = f"; {la.worst_pole_description}"
-        kind = "marginally stable" if la.stability.marginal else "unstable"
-        fails.append(f"{where}: closed loop {kind} ({what}{extra})")
+    if not stab.stable:
+        fails.append(Instability(where=where, marginal=stab.marginal, sampled=bool(dt)))
     if m.phase_margin_deg is not None and m.phase_margin_deg < min_pm:
         w = m.gain_crossovers_rad_s[list(m.phase_margins_deg).index(min(m.phase_margins_deg))]
         fails.append(f"{where}: phase margin {m.phase_margin_deg:.1f} deg < {min_pm:g} deg "
                      f"(gain crossover {w / (2 * math.pi):.1f} Hz)")
     if m.gain_margin_db is not None and abs(m.gain_margin_db) < min_gm:
         fails.append(f"{where}: gain margin {m.gain_margin_db:.1f} dB, |GM| < {min_gm:g} dB")
-    return LoopVerdict(point=point, loop=label, modes=modes, stable=la.stability.stable,
+    return LoopVerdict(point=point, loop=label, modes=modes, stable=stab.stable,
                        gain_margin_db=m.gain_margin_db, phase_margin_deg=m.phase_margin_deg,
-                       delay_margin_s=m.delay_margin_s, least_damping=la.stability.least_damping,
-                       max_abs_z=la.stability.max_abs_z if la.dt else None,
-                       worst_pole=la.worst_pole_description, failures=tuple(fails))
+                       delay_margin_s=m.delay_margin_s, least_damping=stab.least_damping,
+                       max_abs_z=stab.max_abs_z if dt else None, reasons=tuple(fails),
+                       names=names)
+
+
+def _analysed(point: str, la: LoopAnalysis, label: str, modes: int, min_pm: float,
+              min_gm: float, describe: str) -> LoopVerdict:
+    """:func:`_verdict` of a :class:`~flexdesign.analysis.margins.LoopAnalysis` (the reference)."""
+    return _verdict(point, label, modes, la.stability, la.margins, la, dt=la.dt, min_pm=min_pm,
+                    min_gm=min_gm, describe=describe)
 
 
 def _sampled_loop(params: ParameterSet, delay_samples: int) -> str:
@@ -390,11 +494,11 @@ def _row(params: ParameterSet, modes: int, *, min_pm: float, min_gm: float, dela
                            loops=("continuous", "sampled") if sampled else ("continuous",))
         highest = pa.model.modal_frequencies_hz[-1]
         if pa.model.loop is not None:  # a discrete-time law has no continuous-time loop
-            verdicts.append(lagged(_verdict(point, pa.loop("continuous"), "continuous", modes,
-                                            min_pm, min_gm, "continuous loop"), pa))
+            verdicts.append(lagged(_analysed(point, pa.loop("continuous"), "continuous", modes,
+                                             min_pm, min_gm, "continuous loop"), pa))
         if sampled:
-            verdicts.append(lagged(_verdict(point, pa.loop("sampled"), "sampled", modes, min_pm,
-                                            min_gm, _sampled_loop(params, delay_samples)), pa))
+            verdicts.append(lagged(_analysed(point, pa.loop("sampled"), "sampled", modes, min_pm,
+                                             min_gm, _sampled_loop(params, delay_samples)), pa))
     return ConvergenceRow(modes=modes, highest_mode_hz=float(highest), verdicts=tuple(verdicts))
 
 
@@ -402,7 +506,7 @@ def _with_lag_margin(v: LoopVerdict, model, margins, *, min_pm: float, min_gm: f
                      delay_samples: int) -> LoopVerdict:
     """``v`` with the lag margin of its loop of ``model`` (0 when the loop fails; the search
     starts from the crossovers of ``margins``, :func:`flexdesign.analysis.lag.loop_lag_margin`)."""
-    if v.failures:
+    if v.reasons:
         return replace(v, lag_margin_s=0.0)
     return replace(v, lag_margin_s=loop_lag_margin(
         model, v.loop, delay_samples=delay_samples, min_phase_margin_deg=min_pm,
@@ -421,32 +525,42 @@ def _eigen_rows(params: ParameterSet, top: int, *, min_pm: float, min_gm: float,
                 ) -> Callable[[int], ConvergenceRow]:
     """Rows from one linearisation per point at ``top`` modes, truncated to each N
     (:mod:`flexdesign.analysis.truncation`), with the margins by eigenvalue problems
-    (:func:`flexdesign.analysis.margins.analyse_loop_matrices`): what the check runs.  The lag
+    (:func:`flexdesign.analysis.margins.eigen_margins`): what the check runs.  The lag
     margins search the truncated model (:meth:`~flexdesign.analysis.truncation.LoopFamily.linear_model`)."""
     families = [(point, loop_family(params, point=point, top_modes=top, controller=controller,
                                     delay_samples=delay_samples, sampled=sampled, design=design))
                 for point in POINTS]
     desc = _sampled_loop(params, delay_samples)
+    # the loops of a row in the order of its verdicts: per point, continuous then sampled
+    order = [(k, label) for k, (_, family) in enumerate(families)
+             for label, present in (("continuous", family.model.loop is not None),
+                                    ("sampled", family.sampled is not None)) if present]
+    truncated: dict[tuple[int, int], object] = {}
+
+    def verdict(modes: int, j: int) -> LoopVerdict:
+        k, label = order[j]
+        point, family = families[k]
+        if (k, modes) not in truncated:
+            truncated[k, modes] = family.loops(modes)
+        loops = truncated[k, modes]
+        tl = loops.continuous if label == "continuous" else loops.sampled
+        lam = eigenvalues(tl.closed_a)
+        m = eigen_margins(*tl.loop, dt=tl.dt, poles=tl.poles, closed_poles=lam)
+        v = _verdict(point, label, modes, stability(lam, dt=tl.dt), m,
+                     PoleNames(tl.closed_a, tl.states, dt=tl.dt,
+                               modal_frequencies_hz=loops.modal_frequencies_hz,
+                               energy=loops.energy),
+                     dt=tl.dt, min_pm=min_pm, min_gm=min_gm,
+                     describe="continuous loop" if label == "continuous" else desc)
+        if lag_margin:
+            v = _with_lag_margin(v, family.linear_model(modes), m, min_pm=min_pm,
+                                 min_gm=min_gm, delay_samples=delay_samples)
+        return v
 
     def row(modes: int) -> ConvergenceRow:
-        verdicts = []
-        for point, family in families:
-            loops = family.loops(modes)
-            kw = dict(modal_frequencies_hz=loops.modal_frequencies_hz, energy=loops.energy)
-            for label, tl, what in (("continuous", loops.continuous, "continuous loop"),
-                                    ("sampled", loops.sampled, desc)):
-                if tl is None:
-                    continue
-                la = analyse_loop_matrices(tl.closed_a, tl.loop, label=label, states=tl.states,
-                                           dt=tl.dt, delay_samples=tl.delay_samples,
-                                           poles=tl.poles, **kw)
-                v = _verdict(point, la, label, modes, min_pm, min_gm, what)
-                if lag_margin:
-                    v = _with_lag_margin(v, family.linear_model(modes), la.margins, min_pm=min_pm,
-                                         min_gm=min_gm, delay_samples=delay_samples)
-                verdicts.append(v)
-        return ConvergenceRow(modes=modes, highest_mode_hz=float(loops.modal_frequencies_hz[-1]),
-                              verdicts=tuple(verdicts))
+        highest = families[0][1].model.modal_frequencies_hz[modes - 1]
+        return ConvergenceRow(modes=modes, highest_mode_hz=float(highest),
+                              verdicts=LazyVerdicts(len(order), lambda j: verdict(modes, j)))
 
     return row
 
@@ -572,7 +686,7 @@ def check_stability(params: ParameterSet, *,
         cap = max(n, _count("max_modes", max_modes, 1))
         row = _ROWS(params, cap, **kw)(n)
         failures = tuple(f for v in row.verdicts for f in v.failures)
-        return CheckResult(passed=not failures, failures=failures, verdicts=row.verdicts,
+        return CheckResult(passed=not failures, failures=failures, verdicts=tuple(row.verdicts),
                            modes_used=n, converged=None, convergence=(row,), max_modes=cap,
                            **common)
     start = params.link.modes
@@ -587,7 +701,7 @@ def check_stability(params: ParameterSet, *,
         used = rows[-3]
         failures = tuple(f for v in used.verdicts for f in v.failures)
         lag = _window_problem(rows, tolerances, _LAG_FIGURE) if lag_margin else None
-        return CheckResult(passed=not failures, failures=failures, verdicts=used.verdicts,
+        return CheckResult(passed=not failures, failures=failures, verdicts=tuple(used.verdicts),
                            modes_used=used.modes, converged=True, convergence=tuple(rows),
                            max_modes=cap, lag_margin_converged=(lag is None) if lag_margin
                            else None, lag_margin_note=lag or "", **common)
@@ -595,7 +709,7 @@ def check_stability(params: ParameterSet, *,
     why = (f"margins not converged in the number of modes by the cap N = {cap}: {problem}; "
            f"raise max_modes (--max-modes) or fix N (--modes)")
     failures = (why,) + tuple(f for v in used.verdicts for f in v.failures)
-    return CheckResult(passed=False, failures=failures, verdicts=used.verdicts,
+    return CheckResult(passed=False, failures=failures, verdicts=tuple(used.verdicts),
                        modes_used=used.modes, converged=False, convergence=tuple(rows),
                        max_modes=cap, **common)
 

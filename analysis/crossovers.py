@@ -97,30 +97,25 @@ class Crossovers:
 def _cayley(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float):
     """(A_c, B_c, C_c, D_c) of a sampled loop, or None when I + A is (nearly) singular."""
     n = a.shape[0]
-    diag = np.arange(n)
-    m = a.copy()
-    m[diag, diag] += 1.0
-    try:
-        minv = np.linalg.inv(m)
-    except np.linalg.LinAlgError:
-        return None
-    big = float(np.abs(minv).max())
-    if not big < 1e10:  # a pole within ~1e-10 of z = -1 (or NaN)
+    eye = np.eye(n)
+    _, _, minv, info = lapack.dgesv(a + eye, eye)  # what numpy.linalg.inv does
+    if info or not float(np.abs(minv).max()) < 1e10:  # a pole within ~1e-10 of z = -1 (or NaN)
         return None
     mb = minv @ b
-    ac = -2.0 * minv
-    ac[diag, diag] += 1.0
+    ac = eye - 2.0 * minv
     return ac, math.sqrt(2.0) * mb, math.sqrt(2.0) * (c @ minv), d - float(c @ mb)
 
 
 def eigenvalues(m: np.ndarray) -> np.ndarray:
     """Eigenvalues of a real square matrix by LAPACK ``dgeev`` (balanced), called directly: for the
-    20-odd states of a loop numpy's wrapper costs about as much as the decomposition.  (Computed
-    for M^T, which has M's eigenvalues, so that a C-ordered array is passed without a copy.)"""
+    20-odd states of a loop numpy's wrapper costs about as much as the decomposition.  The same
+    call as ``numpy.linalg.eigvals`` and ``numpy.linalg.eig`` make, so the same values to the bit
+    (those of M^T, which a C-ordered array would pass without a copy, differ by rounding: enough
+    to move a defective cluster of integrators at 0 across the stability tolerance)."""
     m = np.asarray(m, dtype=float)
     if not m.size:
         return np.zeros(0, dtype=complex)
-    wr, wi, _, _, info = lapack.dgeev(m.T, compute_vl=0, compute_vr=0)
+    wr, wi, _, _, info = lapack.dgeev(m, compute_vl=0, compute_vr=0)
     if info:
         raise np.linalg.LinAlgError(f"dgeev: info {info}")
     return wr + 1j * wi
@@ -132,12 +127,22 @@ def _negative_real(mu: np.ndarray) -> np.ndarray:
     return np.sqrt(-mu.real[sel])
 
 
+def _negative_real_eigenvalues(m: np.ndarray) -> np.ndarray:
+    """:func:`_negative_real` of the eigenvalues of ``m`` (from LAPACK's real and imaginary parts
+    without forming the complex values)."""
+    wr, wi, _, _, info = lapack.dgeev(m, compute_vl=0, compute_vr=0)
+    if info:
+        raise np.linalg.LinAlgError(f"dgeev: info {info}")
+    sel = (wr < 0) & (np.abs(wi) <= AXIS_TOL * np.hypot(wr, wi))
+    return np.sqrt(-wr[sel])
+
+
 def _gain_candidates(a, b, c, d) -> np.ndarray | None:
     """nu > 0 where |L(j nu)| may be 1: zeros of the even part of (L - 1) / (L + 1)."""
     if abs(d * d - 1.0) < 1e-8:
         return None
-    af = a - (b / (1.0 + d))[:, None] * c[None, :]
-    return _negative_real(eigenvalues(af @ af - (b * (2.0 / (d * d - 1.0)))[:, None] * (c @ af)))
+    af = a - np.outer(b / (1.0 + d), c)
+    return _negative_real_eigenvalues(af @ af - np.outer(b * (2.0 / (d * d - 1.0)), c @ af))
 
 
 def _phase_candidates(a, b, c) -> np.ndarray:
@@ -146,7 +151,7 @@ def _phase_candidates(a, b, c) -> np.ndarray:
     a2 = a @ a
     cb = float(c @ b)
     if cb * cb >= _RELATIVE_DEGREE_TOL**2 * float(b @ b) * float(c @ c):
-        return _negative_real(eigenvalues(a2 - (b / cb)[:, None] * (c @ a2)[None, :]))
+        return _negative_real_eigenvalues(a2 - np.outer(b / cb, c @ a2))
     pencil = np.zeros((n + 1, n + 1))
     pencil[:n, :n], pencil[:n, n], pencil[n, :n] = a2, b, c
     e = np.zeros((n + 1, n + 1))
@@ -175,8 +180,11 @@ def _variable(omega: np.ndarray, dt: float) -> np.ndarray:
 
 
 def _residual(val: np.ndarray, phase: np.ndarray) -> np.ndarray:
+    mag = np.abs(val)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(phase, np.abs(val.imag) / np.abs(val), np.abs(np.log(np.abs(val))))
+        out = np.abs(np.log(mag))
+        out[phase] = np.abs(val.imag[phase]) / mag[phase]
+    return out
 
 
 def _newton(a, b, c, d, omega, phase, dt):
@@ -252,15 +260,14 @@ def crossovers(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float = 0.0, *, d
     if gain is None:
         return None
     nu = np.concatenate([gain, _phase_candidates(*cont[:3])])
-    phase = np.arange(nu.size) >= gain.size
     w = 2.0 * np.arctan(nu) / dt if dt else nu
     # a crossover in the range has its candidate within ~1e-7 of it; those farther outside are
     # none (below w_min they include the ill-conditioned cluster of the loop's integrators at 0)
-    near = (w > (1 - _RANGE_SLACK) * w_min) & (w < (1 + _RANGE_SLACK) * w_max)
-    w, phase = w[near], phase[near]
+    near = np.flatnonzero((w > (1 - _RANGE_SLACK) * w_min) & (w < (1 + _RANGE_SLACK) * w_max))
+    w, phase = w[near], near >= gain.size
     if not w.size:
-        val = np.zeros(0, dtype=complex)
-    elif closed_poles is None:
+        return Crossovers(w, w.astype(complex), w, w.astype(complex), (float(w_min), float(w_max)))
+    if closed_poles is None:
         val = _solve(ab, bb, _variable(w, dt)) @ cb + d
     else:
         val = _pole_zero_response(_variable(w, dt),
@@ -268,7 +275,8 @@ def crossovers(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float = 0.0, *, d
                                   np.asarray(closed_poles, dtype=complex), d)
     # phase candidates on the positive real axis are no crossovers; the rest must converge
     keep = ~phase | (val.real < 0)
-    w, phase, val = w[keep], phase[keep], val[keep]
+    if not keep.all():
+        w, phase, val = w[keep], phase[keep], val[keep]
     off = _residual(val, phase) > RESIDUAL_TOL
     if off.any():
         refined = _newton(ab, bb, cb, d, w[off], phase[off], dt)
@@ -288,7 +296,7 @@ def _unique(w: np.ndarray, sel: np.ndarray) -> list[int]:
     ws = w.tolist()
     out: list[int] = []
     last = -math.inf
-    for i in sorted(np.flatnonzero(sel).tolist(), key=ws.__getitem__):
+    for i in sorted((i for i, x in enumerate(sel.tolist()) if x), key=ws.__getitem__):
         if ws[i] - last > 1e-9 * ws[i]:
             out.append(i)
             last = ws[i]

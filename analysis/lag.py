@@ -245,7 +245,8 @@ def loop_lag_margin(model: LinearModel, loop: str, *, delay_samples: int = 1,
     if loop == "sampled":
         def sampled(tau: float) -> ct.StateSpace:
             lagged = replace(model, plant=lagged_plant(model.plant, tau))
-            return discretise(lagged, delay_samples=delay_samples, ideal=ideal_sensors).loop
+            return discretise(lagged, delay_samples=delay_samples, ideal=ideal_sensors,
+                              closed_loop=False).loop
 
         return lag_margin(sampled, **crit)
     raise AnalysisInputError(f"loop: {loop!r} is not one of continuous, sampled")

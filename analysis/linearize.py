@@ -184,7 +184,7 @@ class LinearModel:
         discrete-time law.
     closed_loop : control.StateSpace or None
         Inputs :data:`REFERENCES` + ``tau_d``; outputs plant outputs + the controller's outputs;
-        None for a discrete-time law.
+        None for a discrete-time law (or when not asked for, :func:`linearise`).
     params : ParameterSet
         Parameter set the model was built from.
     values : tuple of (str, float)
@@ -255,13 +255,14 @@ class SampledModel:
 
     Attributes
     ----------
-    open_loop : control.StateSpace
+    open_loop : control.StateSpace or None
         Discrete system broken at the plant input: inputs ``u`` (plant voltage) and the noise
         ``n_theta`` (encoder quantisation, rad), ``n_w0pp`` (strain gauge, 1/m); outputs ``u_ctrl``
-        (the voltage the delay chain applies) and the plant outputs.
+        (the voltage the delay chain applies) and the plant outputs.  None when not asked for
+        (:func:`discretise`), as ``closed_loop``.
     loop : control.StateSpace
         SISO L(z) = -(u -> u_ctrl), same sign convention as :attr:`LinearModel.loop`.
-    closed_loop : control.StateSpace
+    closed_loop : control.StateSpace or None
         Loop closed (u = u_ctrl); inputs the two noise signals, outputs ``u_ctrl`` and plant outputs.
     period : float
         Sampling period h, s.
@@ -271,9 +272,9 @@ class SampledModel:
         True when the controller sees exact theta, theta_dot, w0pp, w0pp_dot.
     """
 
-    open_loop: ct.StateSpace
+    open_loop: ct.StateSpace | None
     loop: ct.StateSpace
-    closed_loop: ct.StateSpace
+    closed_loop: ct.StateSpace | None
     period: float
     delay_samples: int
     ideal: bool
@@ -559,7 +560,8 @@ def linearise(params: ParameterSet, *, point: str = "dwell", controller: str | N
               modes: int | None = None, friction: str | None = None,
               estimates: str | Mapping[str, float] = "true", strain_feedback: bool = True,
               overrides: Mapping[str, float] | None = None,
-              design: Mapping[str, float] | None = None) -> LinearModel:
+              design: Mapping[str, float] | None = None,
+              closed_loop: bool = True) -> LinearModel:
     """Linearise plant, controller and loop at an operating point.
 
     Parameters
@@ -584,6 +586,9 @@ def linearise(params: ParameterSet, *, point: str = "dwell", controller: str | N
     design : mapping, optional
         The law's designed values by key, held fixed instead of its design step's on ``params``
         (:func:`flexdesign.closedloop.parameter_values`; e.g. a nominal design on a drawn plant).
+    closed_loop : bool
+        Build :attr:`LinearModel.closed_loop` (default True; False leaves it None: the stability
+        check reads the loop only and saves its construction).
 
     Returns
     -------
@@ -641,7 +646,8 @@ def linearise(params: ParameterSet, *, point: str = "dwell", controller: str | N
     loop = _ss(a_l, b_l, c_l, np.zeros((1, 1)), states=states, inputs=["u"], outputs=["u_return"],
                name="loop")
     closed = _close(a, b, c, d, [v.name for v in ps.inputs], [v.name for v in ps.outputs],
-                    ac, bc, cc, dc, cin, [v.name for v in cs.outputs], states=states)
+                    ac, bc, cc, dc, cin, [v.name for v in cs.outputs], states=states) \
+        if closed_loop else None
     return LinearModel(loop=loop, closed_loop=closed, **common)
 
 
@@ -707,7 +713,8 @@ def zero_order_hold(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray,
     return e[:n, :n], e[:n, n:]
 
 
-def discretise(model: LinearModel, *, delay_samples: int = 1, ideal: bool = False) -> SampledModel:
+def discretise(model: LinearModel, *, delay_samples: int = 1, ideal: bool = False,
+               closed_loop: bool = True) -> SampledModel:
     """Sampled-data version of a linear model: what the 1 kHz digital loop does.
 
     The plant is discretised exactly with a zero-order hold (the matrix exponential of the augmented
@@ -725,6 +732,9 @@ def discretise(model: LinearModel, *, delay_samples: int = 1, ideal: bool = Fals
         Computation delay, samples (>= 0).
     ideal : bool
         Exact measurements instead of the sensor model.
+    closed_loop : bool
+        Build ``open_loop`` and ``closed_loop`` (default True; False leaves them None: the
+        stability check and the lag margin read the loop only).
     """
     if isinstance(delay_samples, bool) or not isinstance(delay_samples, int) or delay_samples < 0:
         raise AnalysisInputError(f"delay_samples: must be an integer >= 0, got {delay_samples!r}")
@@ -792,11 +802,14 @@ def discretise(model: LinearModel, *, delay_samples: int = 1, ideal: bool = Fals
     if not ideal:
         states += [v.name for v in sensor_state_variables()]
     states += list(model.controller.state_labels) + [f"x_u_delay_{j + 1}" for j in range(nd)]
+    loop = _ss(A, Bu, -out_row, np.zeros((1, 1)), states=states, inputs=["u"], outputs=["u_return"],
+               dt=h, name="sampled_loop")
+    if not closed_loop:
+        return SampledModel(open_loop=None, loop=loop, closed_loop=None, period=h,
+                            delay_samples=nd, ideal=bool(ideal))
     B = np.hstack([Bu, Bn])
     open_loop = _ss(A, B, C, D, states=states, inputs=["u", *_NOISE], outputs=["u_ctrl", *pout],
                     dt=h, name="sampled_open_loop")
-    loop = _ss(A, Bu, -out_row, np.zeros((1, 1)), states=states, inputs=["u"], outputs=["u_return"],
-               dt=h, name="sampled_loop")
     # close u = u_ctrl (no feedthrough from u to u_ctrl: the plant outputs depend on the state only)
     a_cl = A + Bu @ out_row
     b_cl = Bn + Bu @ out_d

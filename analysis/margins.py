@@ -10,9 +10,9 @@
 - :func:`analyse_point` - everything above for one operating point: continuous loop with and without
   strain feedback, sampled loop (ZOH, one sample of computation delay) and the delay-free sampled loop
   that the core's simulation implements.
-- :func:`eigen_margins` / :func:`analyse_loop_matrices` - the same margins with the crossovers from
+- :func:`eigen_margins` / :class:`PoleNames` - the same margins with the crossovers from
   eigenvalue problems (:mod:`flexdesign.analysis.crossovers`) instead of a frequency grid, and the
-  analysis of one loop from its matrices with one eigendecomposition: what the stability check
+  names of a loop's poles from its matrices, computed when first read: what the stability check
   runs (:mod:`flexdesign.analysis.check`).
 - :func:`root_locus_km` - closed-loop poles as k_m varies (k_m enters s, theta_r_ddot and u as k_m and
   1 / k_m, so this is a parametric locus, not the locus of a loop gain).
@@ -55,6 +55,7 @@ __all__ = [
     "ModePole",
     "Stability",
     "LoopAnalysis",
+    "PoleNames",
     "PointAnalysis",
     "closed_loop_poles",
     "stability",
@@ -70,7 +71,6 @@ __all__ = [
     "frequency_response",
     "analyse_loop",
     "eigen_margins",
-    "analyse_loop_matrices",
     "analyse_point",
     "RootLocus",
     "root_locus_km",
@@ -767,52 +767,70 @@ def eigen_margins(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float = 0.0, *
                                  frequency_range_rad_s=found.frequency_range_rad_s)
 
 
-def analyse_loop_matrices(closed_a: np.ndarray, loop: tuple[np.ndarray, ...], *, label: str,
-                          states: Sequence[str], modal_frequencies_hz: Sequence[float],
-                          dt: float = 0.0, delay_samples: int = 0,
-                          energy: ModalEnergy | None = None,
-                          poles: np.ndarray | None = None) -> LoopAnalysis:
-    """:func:`analyse_loop` from the matrices, with :func:`eigen_margins`: what the check runs.
+class PoleNames:
+    """What the closed-loop poles of a loop given by its matrices are, computed when first asked for.
 
-    One eigendecomposition of the closed loop gives the poles, the stability verdict, the mode
-    poles and the name of the worst pole; no ``control.StateSpace`` is built (unless the margins
-    fall back to the frequency grid).
+    Naming the poles needs the eigenvectors of the closed loop, the energy shares of the plant
+    coordinates in them (:func:`pole_shares`) and the assignment of the modes
+    (:func:`mode_poles`): more than the verdict, margins and convergence of the check need
+    (the eigenvalues alone), so the check holds this object and its failure texts and
+    :attr:`flexdesign.analysis.check.LoopVerdict.worst_pole` read it only when they are read.
+    It offers the attributes of :class:`LoopAnalysis` that name poles (``modes``, ``worst_pole``,
+    ``worst_pole_description``), with the same values as :func:`analyse_loop` on the same
+    matrices.
 
     Parameters
     ----------
     closed_a : ndarray (n, n)
         State matrix of the closed loop.
-    loop : tuple of ndarray
-        (A, B, C, D) of the loop L broken at the plant input, same states, with
-        ``closed_a`` = A - B C / (1 + D).
-    label : str
-        Loop label.
     states : sequence of str
         State names (the plant's ``x_theta``, ``x_q_i``, ... among them).
     modal_frequencies_hz : sequence of float
         Clamped-hub frequencies of the N modes.
     dt : float
         Sampling period of a sampled loop (0: continuous).
-    delay_samples : int
-        Computation delay of a sampled loop.
     energy : ModalEnergy, optional
         As in :func:`analyse_loop`.
-    poles : ndarray, optional
-        Eigenvalues of the loop's A, when known.
     """
-    lam, vec = np.linalg.eig(np.asarray(closed_a, dtype=float))
-    share, hub, plant = _shares(vec, _plant_indices(list(states), len(modal_frequencies_hz)),
-                                modal_frequencies_hz=modal_frequencies_hz, energy=energy)
-    modes = _mode_poles(lam, share, hub, plant, modal_frequencies_hz=modal_frequencies_hz, dt=dt)
-    worst = complex(lam[int(np.argmax(np.abs(lam) if dt else lam.real))]) if lam.size else None
-    if worst is None:
-        description = ""
-    else:
-        description = _mode_name(worst, modes) or _describe_shares(worst, lam, share, hub, plant)
-    return LoopAnalysis(label=label, dt=dt, delay_samples=delay_samples,
-                        poles=tuple(lam.tolist()), stability=stability(lam, dt=dt), modes=modes,
-                        margins=eigen_margins(*loop, dt=dt, poles=poles, closed_poles=lam), worst_pole=worst,
-                        worst_pole_description=description)
+
+    def __init__(self, closed_a: np.ndarray, states: Sequence[str], *,
+                 modal_frequencies_hz: Sequence[float], dt: float = 0.0,
+                 energy: ModalEnergy | None = None) -> None:
+        self._a = closed_a
+        self._states = tuple(states)
+        self._freqs = tuple(modal_frequencies_hz)
+        self._dt = dt
+        self._energy = energy
+        self._named: tuple | None = None
+
+    def _decomposition(self) -> tuple:
+        if self._named is None:
+            lam, vec = np.linalg.eig(np.asarray(self._a, dtype=float))
+            share, hub, plant = _shares(vec, _plant_indices(list(self._states), len(self._freqs)),
+                                        modal_frequencies_hz=self._freqs, energy=self._energy)
+            modes = _mode_poles(lam, share, hub, plant, modal_frequencies_hz=self._freqs,
+                                dt=self._dt)
+            worst = (complex(lam[int(np.argmax(np.abs(lam) if self._dt else lam.real))])
+                     if lam.size else None)
+            text = "" if worst is None else \
+                (_mode_name(worst, modes) or _describe_shares(worst, lam, share, hub, plant))
+            self._named = (modes, worst, text)
+        return self._named
+
+    @property
+    def modes(self) -> tuple[ModePole, ...]:
+        """Closed-loop pole of each flexible mode (:func:`mode_poles`)."""
+        return self._decomposition()[0]
+
+    @property
+    def worst_pole(self) -> complex | None:
+        """The pole that decides stability: largest |z| (sampled) or largest Re(s)."""
+        return self._decomposition()[1]
+
+    @property
+    def worst_pole_description(self) -> str:
+        """What that pole is (:func:`describe_pole`)."""
+        return self._decomposition()[2]
 
 
 def analyse_point(params: ParameterSet, *, point: str = "dwell", controller: str | None = None,

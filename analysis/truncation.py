@@ -205,17 +205,21 @@ class LoopFamily:
         nb = top.modes
         mass = top.energy.mass
         npl = self._plant_states - 2 * (nb - modes)
-        pa, pb, _ = truncate(*self._plant, top_modes=nb, modes=modes, mass=mass)
-        plant_poles = eigenvalues(pa)
         cont = None
         if top.loop is not None:
             a0, b0, c0, d0 = self._cont
             a, b, c = truncate(a0, b0, c0, top_modes=nb, modes=modes, mass=mass)
+            # the loop's plant block is the plant's (driven by u), truncated alike
+            pa, pb = a[:npl, :npl], b[:npl]
+            plant_poles = eigenvalues(pa)
             keep = kept_states(nb, modes, a0.shape[0])
             cont = TruncatedLoop(closed_a=a - b @ c, loop=(a, b, c, d0),
                                  poles=np.concatenate([plant_poles, self._cont_rest]),
                                  states=tuple(self._cont_labels[i] for i in keep), dt=0.0,
                                  delay_samples=0)
+        else:  # a discrete-time law: the plant alone
+            pa, pb, _ = truncate(*self._plant, top_modes=nb, modes=modes, mass=mass)
+            plant_poles = eigenvalues(pa)
         samp = None
         if self.sampled is not None:
             h = self.sampled.period
@@ -263,6 +267,7 @@ def loop_family(params: ParameterSet, *, point: str, top_modes: int, controller:
     design : mapping, optional
         Designed values held fixed (:func:`flexdesign.analysis.linearize.linearise`).
     """
-    model = linearise(params, point=point, controller=controller, modes=top_modes, design=design)
-    return LoopFamily(model=model,
-                      sampled=discretise(model, delay_samples=delay_samples) if sampled else None)
+    model = linearise(params, point=point, controller=controller, modes=top_modes, design=design,
+                      closed_loop=False)
+    return LoopFamily(model=model, sampled=discretise(model, delay_samples=delay_samples,
+                                                      closed_loop=False) if sampled else None)

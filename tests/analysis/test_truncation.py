@@ -7,7 +7,7 @@ import pytest
 
 from flexdesign.analysis.errors import AnalysisInputError
 from flexdesign.analysis.linearize import discretise, linearise
-from flexdesign.analysis.truncation import loop_family, truncate
+from flexdesign.analysis.truncation import LoopFamily, loop_family, truncate
 from flexdesign.closedloop import parameter_values
 from flexdesign.params import load_params
 
@@ -59,8 +59,10 @@ def test_the_n_mode_loops_are_the_truncated_n_plus_two_mode_loops(params, point,
 
 @pytest.mark.parametrize("params", [PARAMS, HARDWARE], ids=["ideal", "drive"])
 def test_the_truncated_linear_model_is_the_n_mode_linearisation(params):
-    # what the check's lag margin searches: plant, loop and closed loop of N modes
-    family = loop_family(params, point="dwell", top_modes=5)
+    # what the check's lag margin searches: plant, loop (and closed loop) of N modes; the check's
+    # family is linearised without the closed loop, which it does not read
+    assert loop_family(params, point="dwell", top_modes=5).model.closed_loop is None
+    family = LoopFamily(linearise(params, point="dwell", modes=5))
     got, ref = family.linear_model(3), linearise(params, point="dwell", modes=3)
     assert family.linear_model(3) is got and family.linear_model(5) is family.model
     assert got.modes == 3 and got.modal_frequencies_hz == pytest.approx(ref.modal_frequencies_hz)
