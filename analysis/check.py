@@ -319,8 +319,6 @@ class CheckResult:
     ----------
     passed : bool
         True when no loop fails at ``modes_used`` and (convergence study) the figures converged.
-    failures : tuple of str
-        One readable reason per failure (the convergence failure first, if any).
     verdicts : tuple of LoopVerdict
         Per point and loop, at ``modes_used``.
     min_phase_margin_deg, min_gain_margin_db : float
@@ -343,10 +341,11 @@ class CheckResult:
         margin is a figure, not a criterion: it neither fails the check nor moves the N used.
     lag_margin_note : str
         Why the lag margin is not converged ('' when it is).
+    convergence_failure : str
+        Why the figures did not converge by the cap ('' when they did, or for a fixed-N check).
     """
 
     passed: bool
-    failures: tuple[str, ...]
     verdicts: tuple[LoopVerdict, ...]
     min_phase_margin_deg: float
     min_gain_margin_db: float
@@ -358,6 +357,14 @@ class CheckResult:
     max_modes: int = DEFAULT_MAX_MODES
     lag_margin_converged: bool | None = None
     lag_margin_note: str = ""
+    convergence_failure: str = ""
+
+    @property
+    def failures(self) -> tuple[str, ...]:
+        """One readable reason per failure: the convergence failure first, if any, then those of
+        the loops at ``modes_used`` (formed when read: an instability names its pole)."""
+        head = (self.convergence_failure,) if self.convergence_failure else ()
+        return head + tuple(f for v in self.verdicts for f in v.failures)
 
     @property
     def lag_margin_s(self) -> float | None:
@@ -685,8 +692,7 @@ def check_stability(params: ParameterSet, *,
         n = _count("modes", modes, 1)
         cap = max(n, _count("max_modes", max_modes, 1))
         row = _ROWS(params, cap, **kw)(n)
-        failures = tuple(f for v in row.verdicts for f in v.failures)
-        return CheckResult(passed=not failures, failures=failures, verdicts=tuple(row.verdicts),
+        return CheckResult(passed=row.passed, verdicts=tuple(row.verdicts),
                            modes_used=n, converged=None, convergence=(row,), max_modes=cap,
                            **common)
     start = params.link.modes
@@ -699,19 +705,17 @@ def check_stability(params: ParameterSet, *,
         problem = _window_problem(rows, tolerances)
     if problem is None:
         used = rows[-3]
-        failures = tuple(f for v in used.verdicts for f in v.failures)
         lag = _window_problem(rows, tolerances, _LAG_FIGURE) if lag_margin else None
-        return CheckResult(passed=not failures, failures=failures, verdicts=tuple(used.verdicts),
+        return CheckResult(passed=used.passed, verdicts=tuple(used.verdicts),
                            modes_used=used.modes, converged=True, convergence=tuple(rows),
                            max_modes=cap, lag_margin_converged=(lag is None) if lag_margin
                            else None, lag_margin_note=lag or "", **common)
     used = rows[-1]
     why = (f"margins not converged in the number of modes by the cap N = {cap}: {problem}; "
            f"raise max_modes (--max-modes) or fix N (--modes)")
-    failures = (why,) + tuple(f for v in used.verdicts for f in v.failures)
-    return CheckResult(passed=False, failures=failures, verdicts=tuple(used.verdicts),
+    return CheckResult(passed=False, verdicts=tuple(used.verdicts),
                        modes_used=used.modes, converged=False, convergence=tuple(rows),
-                       max_modes=cap, **common)
+                       max_modes=cap, convergence_failure=why, **common)
 
 
 def convergence_plot(result: CheckResult, *, axes=None):

@@ -297,7 +297,7 @@ class _Functions:
 _FUNCTIONS: dict[tuple, _Functions] = {}
 
 
-def _structure(params: ParameterSet, modes: int | None, controller: str | None) -> tuple:
+def _structure(params: ParameterSet, modes: int | None, controller: str | None = None) -> tuple:
     """What fixes the expressions of the plant and controller systems (everything else is a
     value of their parameter vectors): the plant's structure (N, friction model, drive limit and
     lag, gauge filter), the law's."""
@@ -308,7 +308,7 @@ def _structure(params: ParameterSet, modes: int | None, controller: str | None) 
 def _functions(params: ParameterSet, modes: int | None, controller: str | None) -> _Functions:
     """The Jacobian functions of the structure of ``params``, built on first use and reused for
     every parameter set of that structure (the values come from :func:`_parameter_vectors`)."""
-    key = _structure(params, modes, controller)
+    key = _last_of(_structure, params, modes, controller=controller)
     if key in _FUNCTIONS:
         return _FUNCTIONS[key]
     plant = build_plant(params, modes=modes)

@@ -82,7 +82,7 @@ _REFERENCE = _reference_function()
 def reference(traj: TrajectoryParams, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Evaluate theta_d [rad], its rate [rad/s] and acceleration [rad/s2] at times ``t`` [s]."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
-    f = _REFERENCE.map(t.size)
+    f = _REFERENCE if t.size == 1 else _REFERENCE.map(t.size)  # a map costs ~0.1 ms to build
     out = f(t[None, :], traj.t_m, traj.t_f, traj.R)
     return tuple(np.asarray(o).ravel() for o in out)  # type: ignore[return-value]
 

@@ -42,7 +42,9 @@ def test_a_study_reads_only_the_loops_the_convergence_needs(counted):
     result = check_stability(PARAMS, lag_margin=False)
     assert result.modes_used == 6 and [r.modes for r in result.convergence] == [3, 4, 5, 6, 7, 8]
     assert counted["loops"] == 1 + 1 + 2 + 3 * 4
-    # the failures at the N used name their unstable poles: two sampled loops, nothing else
+    # nothing is named until the failures are read: then the unstable loops at the N used
+    assert not result.passed and counted["names"] == 0
+    assert sum("unstable" in f for f in result.failures) == 2
     assert counted["names"] == sum(not v.stable for v in result.verdicts) == 2
     table = result.convergence_table()  # the table reads every loop of every row
     assert counted["loops"] == 24 and "UNSTABLE" in table
