@@ -49,7 +49,10 @@ modes - is computed only when a failure's text or a verdict's ``worst_pole`` is 
 verdicts (``tune``, ``robustness``) never pays for it.  Likewise each loop of a row is analysed
 when it is first read (:class:`LazyVerdicts`): a window of the convergence study stops at the
 first figure that moves, so the rows below the N used are mostly never analysed unless the table
-is read (``flexdesign check`` prints it, so it reads them all).  A fixed-N check truncates the cap
+is read (``flexdesign check`` prints it, so it reads them all).  And a point whose loops equal
+those of an earlier point to the bit (:meth:`~flexdesign.analysis.truncation.LoopFamily.same_loops`:
+the dwell and the peak velocity, for every built-in configuration) takes that point's analysis
+and lag margins instead of computing them again.  A fixed-N check truncates the cap
 model too, so its verdicts are those of a converged check with the same cap at that N, bit for
 bit.  The reference computation - a linearisation per N and margins from frequency sweeps
 (:func:`flexdesign.analysis.margins.analyse_point`), ``_sweep_rows`` - gives the same verdicts and
@@ -542,26 +545,42 @@ def _eigen_rows(params: ParameterSet, top: int, *, min_pm: float, min_gm: float,
     order = [(k, label) for k, (_, family) in enumerate(families)
              for label, present in (("continuous", family.model.loop is not None),
                                     ("sampled", family.sampled is not None)) if present]
+    # a point whose loops are those of an earlier point, to the bit, is analysed as that one
+    source: list[int] = []
+    for k, (_, family) in enumerate(families):
+        source.append(next((j for j in range(k) if source[j] == j
+                            and families[j][1].same_loops(family)), k))
     truncated: dict[tuple[int, int], object] = {}
+    analysed: dict[tuple[int, str, int], tuple] = {}
+    lags: dict[tuple[int, str, int], float | None] = {}
 
-    def verdict(modes: int, j: int) -> LoopVerdict:
-        k, label = order[j]
-        point, family = families[k]
+    def analysis(k: int, label: str, modes: int) -> tuple:
+        """(stability, margins, pole names, dt) of a loop of the family ``k`` at ``modes``."""
         if (k, modes) not in truncated:
-            truncated[k, modes] = family.loops(modes)
+            truncated[k, modes] = families[k][1].loops(modes)
         loops = truncated[k, modes]
         tl = loops.continuous if label == "continuous" else loops.sampled
         lam = eigenvalues(tl.closed_a)
-        m = eigen_margins(*tl.loop, dt=tl.dt, poles=tl.poles, closed_poles=lam)
-        v = _verdict(point, label, modes, stability(lam, dt=tl.dt), m,
-                     PoleNames(tl.closed_a, tl.states, dt=tl.dt,
-                               modal_frequencies_hz=loops.modal_frequencies_hz,
-                               energy=loops.energy),
-                     dt=tl.dt, min_pm=min_pm, min_gm=min_gm,
-                     describe="continuous loop" if label == "continuous" else desc)
+        return (stability(lam, dt=tl.dt),
+                eigen_margins(*tl.loop, dt=tl.dt, poles=tl.poles, closed_poles=lam),
+                PoleNames(tl.closed_a, tl.states, dt=tl.dt,
+                          modal_frequencies_hz=loops.modal_frequencies_hz, energy=loops.energy),
+                tl.dt)
+
+    def verdict(modes: int, j: int) -> LoopVerdict:
+        k, label = order[j]
+        key = (source[k], label, modes)
+        if key not in analysed:
+            analysed[key] = analysis(*key)
+        stab, m, names, dt = analysed[key]
+        v = _verdict(families[k][0], label, modes, stab, m, names, dt=dt, min_pm=min_pm,
+                     min_gm=min_gm, describe="continuous loop" if label == "continuous" else desc)
         if lag_margin:
-            v = _with_lag_margin(v, family.linear_model(modes), m, min_pm=min_pm,
-                                 min_gm=min_gm, delay_samples=delay_samples)
+            if key not in lags:
+                lags[key] = _with_lag_margin(v, families[key[0]][1].linear_model(modes), m,
+                                             min_pm=min_pm, min_gm=min_gm,
+                                             delay_samples=delay_samples).lag_margin_s
+            v = replace(v, lag_margin_s=lags[key])
         return v
 
     def row(modes: int) -> ConvergenceRow:

@@ -166,6 +166,36 @@ class LoopFamily:
             self._samp_labels = tuple(sampled.loop.state_labels)
             self._samp_rest = eigenvalues(self._samp[0][self._plant_states:, self._plant_states:])
 
+    def same_loops(self, other: LoopFamily) -> bool:
+        """Whether ``other`` has this family's loops at every N, to the bit: the same matrices of
+        the plant, the controller and the loops at N_top, the same state names, mass matrix,
+        modal frequencies and sampling (what :meth:`loops` and :meth:`linear_model`'s loops are
+        computed from).  The two operating points of the check often are: with the link
+        undeformed at both and a friction slope that differs by nothing the linearisation keeps,
+        the dwell and the peak velocity give the same loops for every built-in configuration."""
+        def systems(f: LoopFamily) -> list:
+            out = [f.model.plant, f.model.controller, f.model.loop,
+                   None if f.sampled is None else f.sampled.loop]
+            return [None if s is None else (_matrices(s), tuple(s.state_labels), s.dt)
+                    for s in out]
+
+        def same(x, y) -> bool:
+            if x is None or y is None:
+                return x is y
+            (mx, lx, dx), (my, ly, dy) = x, y
+            return lx == ly and dx == dy and all(
+                a.shape == b.shape and np.array_equal(a, b) for a, b in zip(mx, my, strict=True))
+
+        mine, theirs = self.model, other.model
+        return (mine.modes == theirs.modes
+                and mine.modal_frequencies_hz == theirs.modal_frequencies_hz
+                and np.array_equal(mine.energy.mass, theirs.energy.mass)
+                and mine.energy.hub == theirs.energy.hub
+                and (self.sampled is None) == (other.sampled is None)
+                and (self.sampled is None or (self.sampled.period, self.sampled.delay_samples)
+                     == (other.sampled.period, other.sampled.delay_samples))
+                and all(same(x, y) for x, y in zip(systems(self), systems(other), strict=True)))
+
     def linear_model(self, modes: int) -> LinearModel:
         """The linearisation at ``modes`` assumed modes: the N_top model's plant, loop and closed
         loop truncated (module docstring), its controller, operating point and values as they are

@@ -30,8 +30,11 @@ check speed-up); medians printed as ``baseline_serial_runs_per_s``, ``serial_spe
 CPU time, which a loaded machine disturbs less) and ``simulation_only_serial_runs_per_s``.
 ``--serial-only`` skips the pool and the cluster.
 
+``--no-lag-margin`` gives the check's verdicts without their lag margins (what ``tune`` runs;
+recorded as ``batch_verdicts``); by default the robustness columns include them.
+
 Run: ``python benchmarks/batch.py [--runs N] [--duration S] [--workers W] [--no-linear]
-[--check-modes run|converged] [--baseline [--repeat R]] [--serial-only]``.
+[--no-lag-margin] [--check-modes run|converged] [--baseline [--repeat R]] [--serial-only]``.
 """
 
 from __future__ import annotations
@@ -168,6 +171,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--chunk-size", type=int, default=10)
     ap.add_argument("--no-linear", action="store_true", help="simulation metrics only")
+    ap.add_argument("--no-lag-margin", action="store_true",
+                    help="the check's verdicts without its lag margins, as tune runs it "
+                         "(recorded as batch_verdicts)")
     ap.add_argument("--check-modes", choices=("run", "converged"), default="run",
                     help="linear check at the run's N (default: the fixed-N check) or converged in N")
     ap.add_argument("--baseline", action="store_true",
@@ -179,11 +185,14 @@ def main() -> None:
 
     base = load_preset()
     runs = load_uncertainty(SPEC, base).runs_overrides(args.runs)
-    evaluators = () if args.no_linear else (LinearVerdicts(modes=args.check_modes),)
+    evaluators = () if args.no_linear else \
+        (LinearVerdicts(modes=args.check_modes, lag_margin=not args.no_lag_margin),)
     options = BatchOptions(duration=args.duration, chunk_size=args.chunk_size)
     what = "simulation only" if args.no_linear else \
-        f"simulation + linear verdicts ({args.check_modes} N)"
-    rec = Record("batch" if not args.no_linear else "batch_simulation_only", __doc__)
+        f"simulation + linear verdicts ({args.check_modes} N" + \
+        (", no lag margins)" if args.no_lag_margin else ", with lag margins)")
+    rec = Record("batch_simulation_only" if args.no_linear else
+                 "batch_verdicts" if args.no_lag_margin else "batch", __doc__)
     rec.line(f"workload: {args.runs} runs of {args.duration:g} s from {SPEC.name}, {what}, "
              f"chunks of {args.chunk_size}")
 

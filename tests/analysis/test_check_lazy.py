@@ -9,6 +9,7 @@ import pytest
 
 from flexdesign.analysis import check, margins
 from flexdesign.analysis.check import LazyVerdicts, check_stability
+from flexdesign.analysis.truncation import LoopFamily, loop_family
 from flexdesign.params import load_params
 
 PARAMS = load_params(None)
@@ -38,17 +39,35 @@ def counted(monkeypatch):
 
 def test_a_study_reads_only_the_loops_the_convergence_needs(counted):
     # the paper's gains converge at N = 6 over rows N = 3 .. 8 (24 loops); the windows 3 and 4
-    # stop at their first loop, the window 5 at its second, so rows 3, 4 and 5 are mostly unread
+    # stop at their first loop, the window 5 at its second, so rows 3, 4 and 5 are mostly unread;
+    # the peak velocity's loops are the dwell's to the bit, analysed once
     result = check_stability(PARAMS, lag_margin=False)
     assert result.modes_used == 6 and [r.modes for r in result.convergence] == [3, 4, 5, 6, 7, 8]
-    assert counted["loops"] == 1 + 1 + 2 + 3 * 4
-    # nothing is named until the failures are read: then the unstable loops at the N used
+    assert counted["loops"] == 1 + 1 + 2 + 3 * 2
+    # nothing is named until the failures are read: then the unstable sampled loop at the N used
+    # (the same loop at both points)
     assert not result.passed and counted["names"] == 0
     assert sum("unstable" in f for f in result.failures) == 2
-    assert counted["names"] == sum(not v.stable for v in result.verdicts) == 2
+    assert sum(not v.stable for v in result.verdicts) == 2 and counted["names"] == 1
     table = result.convergence_table()  # the table reads every loop of every row
-    assert counted["loops"] == 24 and "UNSTABLE" in table
-    assert counted["names"] == 2  # the table prints no pole names
+    assert counted["loops"] == 6 * 2 and "UNSTABLE" in table
+    assert counted["names"] == 1  # the table prints no pole names
+
+
+def test_identical_points_share_their_analysis_and_nothing_else(counted, monkeypatch):
+    lugre = PARAMS.with_overrides({"friction": {"model": "lugre"}})
+    families = {name: [loop_family(p, point=pt, top_modes=8) for pt in ("dwell", "peak_velocity")]
+                for name, p in (("paper", PARAMS), ("lugre", lugre))}
+    assert families["paper"][0].same_loops(families["paper"][1])
+    assert not families["lugre"][0].same_loops(families["lugre"][1])
+    shared = check_stability(PARAMS)  # with the lag margins
+    table = shared.convergence_table()
+    assert counted["loops"] == 12
+    monkeypatch.setattr(LoopFamily, "same_loops", lambda self, other: False)
+    alone = check_stability(PARAMS)
+    assert alone.convergence_table() == table and counted["loops"] == 12 + 24
+    assert [r.verdicts for r in alone.convergence] == [r.verdicts for r in shared.convergence]
+    assert alone.failures == shared.failures and alone.lag_margin_s == shared.lag_margin_s
 
 
 def test_a_passing_check_names_no_pole(counted):
