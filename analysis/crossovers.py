@@ -69,7 +69,11 @@ RESIDUAL_TOL = 1e-9
 _NEWTON_ITERATIONS = 12
 #: Relative slack around the frequency range within which a candidate is refined.
 _RANGE_SLACK = 1e-3
-#: |C B| below this fraction of |B| |C|: the odd part is solved as a generalised eigenproblem.
+#: |C B| below this fraction of sum_i |B_i C_i| (what C B would be without cancellation, the same in
+#: every diagonal scaling of the states, balancing's included): C B counts as zero and the odd part
+#: is solved as a generalised eigenproblem.  (Measured against |B| |C| instead, the test depended
+#: on the balancing: a nearly decoupled state scaled by 1e-25 made |B| |C| ~ 1e25 with C B = 0.1,
+#: and the pencil then missed a phase crossover; tests/analysis/test_crossovers.py.)
 _RELATIVE_DEGREE_TOL = 1e-4
 
 
@@ -150,7 +154,7 @@ def _phase_candidates(a, b, c) -> np.ndarray:
     n = a.shape[0]
     a2 = a @ a
     cb = float(c @ b)
-    if cb * cb >= _RELATIVE_DEGREE_TOL**2 * float(b @ b) * float(c @ c):
+    if cb != 0.0 and abs(cb) >= _RELATIVE_DEGREE_TOL * float(np.abs(b * c).sum()):
         return _negative_real_eigenvalues(a2 - np.outer(b / cb, c @ a2))
     pencil = np.zeros((n + 1, n + 1))
     pencil[:n, :n], pencil[:n, n], pencil[n, :n] = a2, b, c

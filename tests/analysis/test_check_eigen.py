@@ -26,6 +26,18 @@ CASES = {
     "destabilising": PARAMS.with_overrides({"controller": {"k_m": 2.0, "gamma_1": 0.1}}),
     "near_6_db": PARAMS.with_overrides({"controller": {"k_m": 0.24, "gamma_1": 0.1}}),
     "lugre": PARAMS.with_overrides({"friction": {"model": "lugre"}}),
+    # draw 31 of examples/uncertainty.toml: balancing scales a nearly decoupled state of its
+    # sampled loop by 1e-25, which once made C B = 0.1 look like zero next to |B| |C| ~ 1e25 and
+    # lost the phase crossover at 118.8 Hz (GM 1.95 dB) at N = 3 .. 6: not converged by the cap,
+    # where the reference converges at N = 6
+    "draw_31": PARAMS.with_overrides({
+        "plant": {"F_C": 6.10925361568682, "F_V": 1.1032384833735878, "F_SC": 0.8720657649988635,
+                  "theta_dot_s": 0.0932657080499041, "J_h": 0.28873446668360875,
+                  "EI": 6.306871577771297, "zeta": 0.01347065111552479,
+                  "zeta_3": 0.08977259165024651},
+        "link": {"tip_mass": 1.8533346816937872, "length": 0.3337773020590265},
+        "drive": {"tau_e": 1.6044711651571176e-05, "u_max": 15.513956732504662},
+        "sensors": {"noise_seed": 871568045}}),
 }
 #: The stated tolerances of the fast path: 0.01 dB, 0.01 deg; the other figures to the digits
 #: the convergence table prints (delay margin 0.01 ms, damping ratio and |z| 1e-4).
@@ -93,6 +105,14 @@ def test_the_cases_cover_what_they_claim():
     assert all(not v.failures for v in rows["robust"].verdicts)
     near = verdict["near_6_db"][("dwell", "sampled")].gain_margin_db
     assert 6.0 < near < 6.2
+
+
+def test_a_badly_balanced_loop_keeps_its_phase_crossover():
+    fast = check._eigen_rows(CASES["draw_31"], 8, **KW)(3)
+    sampled = {v.point: v for v in fast.verdicts if v.loop == "sampled"}
+    assert sampled["dwell"].gain_margin_db == pytest.approx(1.952, abs=1e-3)
+    result = check_stability(CASES["draw_31"], lag_margin=False)
+    assert result.converged and result.modes_used == 6
 
 
 @pytest.mark.slow
