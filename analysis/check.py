@@ -45,7 +45,7 @@ closed loop for the verdict, and the crossovers from two eigenvalue problems of 
 (:mod:`flexdesign.analysis.crossovers`) instead of frequency sweeps; no ``control.StateSpace`` is
 built per N.  What the poles are - the eigenvectors, the energy shares, the assignment of the
 modes - is computed only when a failure's text or a verdict's ``worst_pole`` is read
-(:class:`~flexdesign.analysis.margins.PoleNames`, :class:`Instability`): a study that needs the
+(:class:`~flexdesign.analysis.poles.PoleNames`, :class:`Instability`): a study that needs the
 verdicts (``tune``, ``robustness``) never pays for it.  Likewise each loop of a row is analysed
 when it is first read (:class:`LazyVerdicts`): a window of the convergence study stops at the
 first figure that moves, so the rows below the N used are mostly never analysed unless the table
@@ -77,7 +77,8 @@ from .crossovers import eigenvalues
 from .errors import AnalysisInputError
 from .lag import loop_lag_margin
 from .linearize import POINTS
-from .margins import LoopAnalysis, Margins, PoleNames, Stability, analyse_point, eigen_margins, stability
+from .margins import LoopAnalysis, Margins, Stability, analyse_point, eigen_margins, stability
+from .poles import PoleNames
 from .truncation import loop_family
 
 __all__ = ["DEFAULT_MIN_PHASE_MARGIN_DEG", "DEFAULT_MIN_GAIN_MARGIN_DB", "DEFAULT_MAX_MODES",
@@ -152,7 +153,7 @@ DEFAULT_TOLERANCES = Tolerances()
 class Instability:
     """The stability failure of a loop, whose text names the pole that decides it.
 
-    Naming the pole needs the closed loop's eigenvectors (:class:`~flexdesign.analysis.margins.PoleNames`),
+    Naming the pole needs the closed loop's eigenvectors (:class:`~flexdesign.analysis.poles.PoleNames`),
     which the verdict, the margins and the convergence do not, so the text is formed when the
     failure is read (:attr:`LoopVerdict.failures`), not when the loop is checked.
 
@@ -172,7 +173,7 @@ class Instability:
 
     def text(self, names) -> str:
         """The failure, with the worst pole named from ``names`` (a
-        :class:`~flexdesign.analysis.margins.PoleNames` or a
+        :class:`~flexdesign.analysis.poles.PoleNames` or a
         :class:`~flexdesign.analysis.margins.LoopAnalysis`)."""
         worst = names.worst_pole
         what = (f"pole |z| = {abs(worst):.6g}" if self.sampled else f"pole Re(s) = {worst.real:.4g} 1/s")
@@ -454,7 +455,7 @@ def _count(name: str, value: object, low: int) -> int:
 def _verdict(point: str, label: str, modes: int, stab: Stability, m: Margins, names, *,
              dt: float, min_pm: float, min_gm: float, describe: str) -> LoopVerdict:
     """The verdict of one loop from its stability, margins and pole names (``names``: a
-    :class:`~flexdesign.analysis.margins.PoleNames`, or the reference's
+    :class:`~flexdesign.analysis.poles.PoleNames`, or the reference's
     :class:`~flexdesign.analysis.margins.LoopAnalysis`)."""
     fails: list[str | Instability] = []
     where = f"{point}, {describe}"

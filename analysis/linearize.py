@@ -199,7 +199,7 @@ class LinearModel:
         Clamped-hub natural frequencies of the N modes (at the values used).
     energy : ModalEnergy
         Weights of the plant coordinates in the energy of a motion (names the closed-loop poles,
-        :func:`flexdesign.analysis.margins.pole_shares`).
+        :func:`flexdesign.analysis.poles.pole_shares`).
     """
 
     point: OperatingPoint

@@ -7,7 +7,7 @@ import pickle
 
 import pytest
 
-from flexdesign.analysis import check, margins
+from flexdesign.analysis import check, poles
 from flexdesign.analysis.check import LazyVerdicts, check_stability
 from flexdesign.analysis.truncation import LoopFamily, loop_family
 from flexdesign.params import load_params
@@ -21,7 +21,7 @@ KW = dict(min_pm=30.0, min_gm=6.0, delay_samples=1, sampled=True, controller="ad
 def counted(monkeypatch):
     """Counts of the loop analyses and of the pole namings a check makes."""
     counts = {"loops": 0, "names": 0}
-    eigen, named = check.eigen_margins, margins.PoleNames._decomposition
+    eigen, named = check.eigen_margins, poles.PoleNames._decomposition
 
     def eigen_counted(*a, **k):
         counts["loops"] += 1
@@ -33,7 +33,7 @@ def counted(monkeypatch):
         return named(self)
 
     monkeypatch.setattr(check, "eigen_margins", eigen_counted)
-    monkeypatch.setattr(margins.PoleNames, "_decomposition", named_counted)
+    monkeypatch.setattr(poles.PoleNames, "_decomposition", named_counted)
     return counts
 
 
