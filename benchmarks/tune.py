@@ -13,7 +13,7 @@ are those of ``examples/tuned_gains.toml``.  The figures (also written to
     matches_examples: B          the tuned gains are those of examples/tuned_gains.toml
 
 Run: ``python benchmarks/tune.py [--budget N] [--workers W] [--out DIR]`` (the default run takes
-about 5-15 minutes per backend on two cores).
+4-5 minutes per backend on two cores, longer on a loaded machine).
 """
 
 from __future__ import annotations
