@@ -4,10 +4,10 @@ The check computes its rows from one linearisation per operating point at the ca
 each N (:mod:`flexdesign.analysis.truncation`), with the margins from eigenvalue problems
 (:mod:`flexdesign.analysis.crossovers`); it analyses a loop only when the convergence study reads
 it, names poles only when a failure is read, and analyses once the loops two points share to the
-bit (:mod:`flexdesign.analysis.check`, "How the rows are computed").  Baseline: the same check with the reference rows
-(``check._sweep_rows``: a linearisation per N and point, margins from frequency sweeps
-(:func:`flexdesign.analysis.margins.loop_margins`) - the check as it was before), swapped into the
-same function, so both see the same machine.  The two are timed alternately (one baseline call,
+bit (:mod:`flexdesign.analysis.check`, "How the rows are computed").  Baseline: the same check
+with the reference rows (``check._sweep_rows``: a linearisation per N and point, margins from
+frequency sweeps (:func:`flexdesign.analysis.margins.loop_margins`) - the check as it was before),
+swapped into the same function, so both see the same machine.  The two are timed alternately (one baseline call,
 then the fast path ``--ratio`` times) and medians are reported: wall time, and CPU time of this
 process, which a loaded shared machine disturbs less.  The figures::
 
