@@ -7,9 +7,9 @@ it, names poles only when a failure is read, and analyses once the loops two poi
 bit (:mod:`flexdesign.analysis.check`, "How the rows are computed").  Baseline: the same check
 with the reference rows (``check._sweep_rows``: a linearisation per N and point, margins from
 frequency sweeps (:func:`flexdesign.analysis.margins.loop_margins`) - the check as it was before),
-swapped into the same function, so both see the same machine.  The two are timed alternately (one baseline call,
-then the fast path ``--ratio`` times) and medians are reported: wall time, and CPU time of this
-process, which a loaded shared machine disturbs less.  The figures::
+swapped into the same function, so both see the same machine.  The two are timed alternately (one
+baseline call, then the fast path ``--ratio`` times) and medians are reported: wall time, and CPU
+time of this process, which a loaded shared machine disturbs less.  The figures::
 
     converged_check_ms: X           median wall time, converged check of the paper preset: the
                                     verdicts, as a study's runs use it (``lag_margin=False``)
