@@ -131,22 +131,12 @@ def _negative_real(mu: np.ndarray) -> np.ndarray:
     return np.sqrt(-mu.real[sel])
 
 
-def _negative_real_eigenvalues(m: np.ndarray) -> np.ndarray:
-    """:func:`_negative_real` of the eigenvalues of ``m`` (from LAPACK's real and imaginary parts
-    without forming the complex values)."""
-    wr, wi, _, _, info = lapack.dgeev(m, compute_vl=0, compute_vr=0)
-    if info:
-        raise np.linalg.LinAlgError(f"dgeev: info {info}")
-    sel = (wr < 0) & (np.abs(wi) <= AXIS_TOL * np.hypot(wr, wi))
-    return np.sqrt(-wr[sel])
-
-
 def _gain_candidates(a, b, c, d) -> np.ndarray | None:
     """nu > 0 where |L(j nu)| may be 1: zeros of the even part of (L - 1) / (L + 1)."""
     if abs(d * d - 1.0) < 1e-8:
         return None
     af = a - np.outer(b / (1.0 + d), c)
-    return _negative_real_eigenvalues(af @ af - np.outer(b * (2.0 / (d * d - 1.0)), c @ af))
+    return _negative_real(eigenvalues(af @ af - np.outer(b * (2.0 / (d * d - 1.0)), c @ af)))
 
 
 def _phase_candidates(a, b, c) -> np.ndarray:
@@ -155,7 +145,7 @@ def _phase_candidates(a, b, c) -> np.ndarray:
     a2 = a @ a
     cb = float(c @ b)
     if cb != 0.0 and abs(cb) >= _RELATIVE_DEGREE_TOL * float(np.abs(b * c).sum()):
-        return _negative_real_eigenvalues(a2 - np.outer(b / cb, c @ a2))
+        return _negative_real(eigenvalues(a2 - np.outer(b / cb, c @ a2)))
     pencil = np.zeros((n + 1, n + 1))
     pencil[:n, :n], pencil[:n, n], pencil[n, :n] = a2, b, c
     e = np.zeros((n + 1, n + 1))
