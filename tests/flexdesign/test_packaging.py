@@ -1,4 +1,5 @@
-"""One import name: the distribution installs ``flexdesign`` and nothing else at the top level."""
+"""The wheel: one import name (``flexdesign`` and nothing else at the top level), and every module
+and data file of the four source folders in it (found by setup.py, not listed)."""
 
 import shutil
 import subprocess
@@ -11,6 +12,14 @@ import pytest
 pytestmark = pytest.mark.slow  # the quick subset is -m "not slow"
 
 ROOT = Path(__file__).resolve().parents[2]
+#: source folder -> where its files land in the wheel
+FOLDERS = {"flexdesign": "flexdesign", "derivation": "flexdesign/derivation",
+           "analysis": "flexdesign/analysis", "fmu": "flexdesign/fmu"}
+
+
+def _tracked() -> list[str]:
+    return [n for n in subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True,
+                                      check=True).stdout.decode().split("\0") if n]
 
 
 @pytest.fixture(scope="module")
@@ -18,9 +27,7 @@ def wheel(tmp_path_factory) -> Path:
     if shutil.which("git") is None or not (ROOT / ".git").exists():
         pytest.skip("needs the git checkout (the wheel is built from its tracked files)")
     src = tmp_path_factory.mktemp("src")
-    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True,
-                           check=True).stdout.decode().split("\0")
-    for name in filter(None, files):
+    for name in _tracked():
         if (ROOT / name).is_file():
             (src / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(ROOT / name, src / name)
@@ -37,6 +44,16 @@ def test_wheel_has_one_top_level_name_and_the_package_data(wheel):
     for member in ("flexdesign/presets/erfanian2009.toml", "flexdesign/analysis/tune_default.toml",
                    "flexdesign/fmu/c/fd_core.c", "flexdesign/derivation/report.py"):
         assert member in names
+
+
+def test_every_tracked_file_of_the_source_folders_is_in_the_wheel(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
+    expected = {f"{FOLDERS[top]}/{rest}" for top, _, rest in (n.partition("/") for n in _tracked())
+                if top in FOLDERS and (ROOT / top / rest).is_file()}
+    assert len(expected) > 60  # the modules of all four folders, not an empty listing
+    assert sorted(expected - names) == []
+    # the laws, the first thing every user runs, are there (a hand-kept list once lost them)
+    assert {"flexdesign/controllers/adaptive.py", "flexdesign/controllers/lqg.py"} <= names
 
 
 def test_installed_names_import_and_the_old_ones_do_not(wheel, tmp_path):
