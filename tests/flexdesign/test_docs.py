@@ -19,8 +19,14 @@ def test_readme_is_a_short_guide_with_a_two_command_quickstart():
     block = re.search(r"```sh\n(.*?)```", quick, re.S).group(1).strip().splitlines()
     assert block == ['pip install . && flexdesign reproduce',
                      'pip install -e ".[test]" && python -m pytest']
-    ci = (ROOT / ".ci" / "run").read_text()
-    assert '-e ".[test]"' in ci and "-m pytest" in ci          # CI runs the second command
+    # CI runs both, read from the README: the first on the wheel in a fresh venv, the second here
+    for n, line in enumerate(block, 1):
+        printed = subprocess.run(["bash", str(ROOT / ".ci" / "readme_command"), str(n)],
+                                 capture_output=True, text=True, check=True).stdout.strip()
+        assert printed == line
+    assert "second=$(bash .ci/readme_command 2)" in (ROOT / ".ci" / "run").read_text()
+    assert "bash .ci/quickstart" in (ROOT / ".ci" / "run").read_text()
+    assert "first=$(bash .ci/readme_command 1)" in (ROOT / ".ci" / "quickstart").read_text()
     # the suite's time and the quick subset are stated, and the subset's marker exists
     assert re.search(r"takes about \d+ minutes", quick) and 'pytest -m "not slow"' in quick
     markers = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"][
