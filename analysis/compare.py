@@ -20,13 +20,20 @@ Wilson intervals), every law on the same draws of the plant.  A drawn plant is o
 does not know: each item's law is designed on the item's nominal parameter set (what its nominal
 run and check use) and that design runs on every draw (:mod:`flexdesign.design`); each row's
 ``design`` says so, with the values held fixed.
+
+Like the other studies, a comparison with an output folder keeps it as a study folder
+(:class:`flexdesign.study.StudyFolder`: ``study.json``, the inputs it was started with) and stores
+each law's uncertainty runs there as the batch engine finishes them (:data:`RUNS_DIR`); an
+interrupted comparison continues with ``resume=True`` (``flexdesign compare --resume DIR``),
+reusing every finished chunk of runs.
 """
 
 from __future__ import annotations
 
+import json
 import math
-import tomllib
-from collections.abc import Callable, Sequence
+import re
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,15 +43,17 @@ import numpy as np
 from flexdesign.defaults import DURATION_S
 from flexdesign.errors import SimulationDiverged
 from flexdesign.experiment import run_law
-from flexdesign.params import ParameterSet
+from flexdesign.params import ParameterSet, read_toml
 from flexdesign.shaping import SHAPERS
+from flexdesign.study import StudyFolder
 
 from .check import check_stability
 from .errors import AnalysisInputError
 from .robustness import LinearVerdicts, run_robustness
 from .shaping import resolve_shaper
 
-__all__ = ["CompareItem", "CompareResult", "compare_items", "run_compare", "compare_markdown",
+__all__ = ["STUDY", "RUNS_DIR", "CompareItem", "CompareResult", "compare_items", "run_compare",
+           "compare_markdown",
            "compare_plot", "write_compare"]
 
 
@@ -84,12 +93,7 @@ def _item(base: ParameterSet, text: str, *, shaper: str | None,
                                  f"{', '.join(SHAPERS)}")
     if spec.endswith(".toml"):
         path = Path(spec) if Path(spec).is_absolute() else Path(base_dir or Path.cwd()) / spec
-        try:
-            table = tomllib.loads(path.read_text("utf-8")).get("controller", {})
-        except OSError as exc:
-            raise AnalysisInputError(f"--laws: cannot read {path} ({exc.strerror})") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise AnalysisInputError(f"--laws: {path}: not valid TOML ({exc})") from None
+        table = read_toml(path, what="--laws", error=AnalysisInputError).get("controller", {})
         params = base.with_overrides({"controller": {"law": "adaptive"} | table},
                                      base_dir=path.parent)
         label = path.stem
@@ -168,9 +172,32 @@ def _row(item: CompareItem, run, metrics: dict, check, robust: dict | None) -> d
     return row
 
 
+#: The study's name (its folder's ``study.json`` and the command that resumes it).
+STUDY = "compare"
+#: Folder of a comparison's folder that holds each law's uncertainty runs as the batch engine
+#: stores them (``<k>_<label>/chunks``, :func:`flexdesign.batch.run_batch`): what a resumed
+#: comparison reuses.
+RUNS_DIR = "uncertainty_runs"
+_STATE = "compare_state.json"  # the laws whose uncertainty runs have started
+
+
+def _runs_dir(folder: Path, k: int, label: str) -> Path:
+    return folder / RUNS_DIR / (f"{k + 1:02d}_" + re.sub(r"[^\w.+-]", "_", label))
+
+
+def _started(folder: StudyFolder) -> set[str]:
+    """The laws (their runs folders) whose uncertainty runs an interrupted comparison started."""
+    try:
+        started = json.loads((folder.path / _STATE).read_text("utf-8")).get("started", [])
+    except (OSError, ValueError, AttributeError):
+        return set()  # interrupted before the first law's runs
+    return set(started)
+
+
 def run_compare(base: ParameterSet, items: Sequence[CompareItem], *, duration: float = DURATION_S,
                 uncertainty=None, linear: LinearVerdicts | None = None, backend: Any = None,
-                progress: Callable[[str], None] | None = None) -> CompareResult:
+                progress: Callable[[str], None] | None = None, out_dir: str | Path | None = None,
+                resume: bool = False, inputs: Mapping[str, Any] | None = None) -> CompareResult:
     """Run the comparison (module docstring).
 
     Parameters
@@ -190,11 +217,32 @@ def run_compare(base: ParameterSet, items: Sequence[CompareItem], *, duration: f
         Where the uncertainty runs go (serial by default; a process pool or Dask).
     progress : callable, optional
         Called with a line per step.
+    out_dir : path, optional
+        The study folder (:class:`flexdesign.study.StudyFolder`): ``study.json`` (``inputs``)
+        and each law's uncertainty runs, stored as they finish (:data:`RUNS_DIR`).  The outputs
+        are :func:`write_compare`'s.
+    resume : bool
+        Continue the interrupted comparison in ``out_dir``: the nominal runs and checks are
+        computed again (seconds), the uncertainty runs that finished are reused.
+    inputs : mapping, optional
+        What the caller started the comparison with, kept in ``study.json`` (the command line
+        keeps its options there, so that ``--resume DIR`` needs nothing else).
     """
     say = progress or (lambda _msg: None)
     crit = linear or LinearVerdicts()  # the check's criteria, nominal and per draw
+    if resume and out_dir is None:
+        raise AnalysisInputError("resume: needs the folder of the interrupted comparison")
+    folder = None if out_dir is None else StudyFolder(out_dir, STUDY)
+    started: set[str] = set()
+    if folder is not None:
+        if resume:
+            folder.inputs()  # a comparison is there
+            started = _started(folder)
+        else:
+            folder.start(inputs)
+            folder.write_json(_STATE, {"started": []})
     rows, runs = [], {}
-    for item in items:
+    for k, item in enumerate(items):
         say(f"{item.label}: nominal run and check")
         try:
             result = run_law(item.params, duration=duration, truncation=False,
@@ -209,10 +257,17 @@ def run_compare(base: ParameterSet, items: Sequence[CompareItem], *, duration: f
         robust = None
         if uncertainty is not None:
             say(f"{item.label}: {uncertainty.runs} runs of the uncertainty spec")
+            where = None if folder is None else _runs_dir(folder.path, k, item.label)
+            again = where is not None and where.name in started and (where / "chunks").is_dir()
+            if where is not None and not again:
+                started.add(where.name)
+                folder.write_json(_STATE, {"started": sorted(started)})
             study = run_robustness(item.params, uncertainty, duration=duration,
-                                   linear=crit, backend=backend,
-                                   progress=False)
+                                   linear=crit, backend=backend, out_dir=where, resume=again,
+                                   outputs=False, progress=False)
             robust = study.report
+            say(f"{item.label}: {study.batch.chunks_computed} chunk(s) computed, "
+                f"{study.batch.chunks_reused} reused")
         rows.append(_row(item, run, result.metrics["controllers"][label], check, robust))
     info = None if uncertainty is None else {"runs": uncertainty.runs, "seed": uncertainty.seed,
                                              "spec": uncertainty.as_dict()}

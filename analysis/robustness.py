@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -358,10 +358,12 @@ def failure_by(table, key: str, *, bins: int = 4) -> list[dict[str, Any]]:
 
 @dataclass(frozen=True)
 class RobustnessResult:
-    """A finished study: the batch and its report (what ``robustness.json`` holds)."""
+    """A finished study: the batch, its report (what ``robustness.json`` holds) and the files
+    written (``out_dir`` of :func:`run_robustness`; none without)."""
 
     batch: BatchResult
     report: dict[str, Any]
+    paths: tuple[Path, ...] = ()
 
     @property
     def failure_probability(self) -> float:
@@ -402,7 +404,7 @@ def run_robustness(base: ParameterSet, spec: UncertaintySpec, *, duration: float
                    out_dir: str | Path | None = None, resume: bool = False,
                    chunk_size: int | None = None, progress: bool | None = None,
                    inputs: Mapping[str, Any] | None = None,
-                   design: str = "nominal") -> RobustnessResult:
+                   design: str = "nominal", outputs: bool = True) -> RobustnessResult:
     """Run the study (see the module docstring) and, with ``out_dir``, write its outputs.
 
     Parameters
@@ -421,7 +423,7 @@ def run_robustness(base: ParameterSet, spec: UncertaintySpec, *, duration: float
         The study folder: ``study.json``, the chunk parts, ``runs.parquet``,
         ``robustness.json`` and the plots.
     resume : bool
-        Continue an interrupted study in ``out_dir``.
+        Continue an interrupted study in ``out_dir`` (its finished chunks are reused).
     chunk_size : int, optional
         Runs per task (default: :func:`flexdesign.study.chunk_size`).
     inputs : mapping, optional
@@ -431,9 +433,12 @@ def run_robustness(base: ParameterSet, spec: UncertaintySpec, *, duration: float
         What each run's law is designed on: the nominal parameter set, held fixed on the drawn
         plant (default; module docstring), or the run's own (the controller knows the drawn
         plant: an optimistic bound, what the study did before the design basis existed).
+    outputs : bool
+        False: ``out_dir`` holds only the batch's chunk parts (no ``study.json``, no outputs),
+        for a study that keeps its own folder around this one (``flexdesign compare``).
     """
     summary = design_summary(base, design=design)  # also checks the design (before any run)
-    folder = None if out_dir is None else StudyFolder(out_dir, STUDY)
+    folder = None if out_dir is None or not outputs else StudyFolder(out_dir, STUDY)
     if folder is not None:
         if resume:
             folder.inputs()  # a robustness study is there
@@ -455,7 +460,7 @@ def run_robustness(base: ParameterSet, spec: UncertaintySpec, *, duration: float
     report["time_per_run_s"] = _time_split(batch)
     result = RobustnessResult(batch=batch, report=report)
     if folder is not None:
-        write_robustness(result, folder.path)
+        result = replace(result, paths=tuple(write_robustness(result, folder.path)))
     return result
 
 

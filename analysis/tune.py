@@ -127,10 +127,10 @@ import numpy as np
 
 from flexdesign.batch import SIMULATION_COLUMNS, BatchOptions, run_batch
 from flexdesign.controllers import get_law, law_for
-from flexdesign.defaults import DELAY_SAMPLES, DURATION_S, MAX_CHECK_MODES
+from flexdesign.defaults import DELAY_SAMPLES, DURATION_S, MAX_CHECK_MODES, TUNE_MIN_POPULATION
 from flexdesign.design import design_summary
 from flexdesign.errors import CalibrationError, ParameterError
-from flexdesign.params import MAX_MODES, RENAMED_KEYS, ParameterSet, key_info, load_preset
+from flexdesign.params import MAX_MODES, RENAMED_KEYS, ParameterSet, key_info, load_preset, read_toml
 from flexdesign.study import Progress, StudyFolder, fingerprint
 from flexdesign.uncertainty import UncertaintySpec, nest_overrides, parse_uncertainty
 
@@ -594,12 +594,8 @@ def _scenarios(data: Any, base: ParameterSet, source: str, root: Path | None
             raise _fail(source, f"scenarios.{extra[0]}", "with uncertainty = file only runs and "
                                                          "seed may be given")
         path = Path(ref) if root is None or Path(ref).is_absolute() else root / ref
-        try:
-            text = path.read_text("utf-8")
-            file_table = tomllib.loads(text)
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise _fail(source, "scenarios.uncertainty", f"cannot read {path} ({exc})") from None
-        table = file_table | table
+        what = f"{source}: scenarios.uncertainty" if source else "scenarios.uncertainty"
+        table = read_toml(path, what=what, error=TuneSpecError) | table
     try:
         spec = parse_uncertainty(table, base, source=f"{source}: scenarios")
     except ParameterError as exc:
@@ -659,7 +655,8 @@ def parse_tune_spec(data: Mapping[str, Any], base: ParameterSet, *, source: str 
         raise _fail(source, "method", f"must be {METHOD!r} (the only method), got {method!r}")
     variables = _variables(base, data.get("variables"), source)
     n = len(variables)
-    population = _integer(source, "population", data.get("population", 4 + int(3 * math.log(n))), 2)
+    population = _integer(source, "population", data.get("population", 4 + int(3 * math.log(n))),
+                          TUNE_MIN_POPULATION)
     budget = _integer(source, "budget", data.get("budget", _DEFAULT["budget"]), 1)
     if budget < population:
         raise _fail(source, "budget", f"must be >= population ({population}), got {budget}")
@@ -705,12 +702,7 @@ def parse_tune_spec(data: Mapping[str, Any], base: ParameterSet, *, source: str 
 def load_tune_spec(path: str | Path, base: ParameterSet) -> TuneSpec:
     """Read and validate a tuning spec file (see :func:`parse_tune_spec`)."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text("utf-8"))
-    except OSError as exc:
-        raise TuneSpecError(f"tune spec: cannot read {path} ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise TuneSpecError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, what="tune spec", error=TuneSpecError)
     return parse_tune_spec(data, base, source=str(path), root=path.parent)
 
 
@@ -987,6 +979,8 @@ class TuneResult:
         Every candidate evaluated, without per-run records.
     report : dict
         Method, settings, initial and final evaluation per scenario, history, wall time.
+    paths : tuple of Path
+        The files written (``out_dir`` of :func:`run_tune`; none without).
     """
 
     spec: TuneSpec
@@ -995,6 +989,7 @@ class TuneResult:
     best: dict[str, Any] | None
     history: list[dict[str, Any]]
     report: dict[str, Any]
+    paths: tuple[Path, ...] = ()
 
     @property
     def tuned(self) -> ParameterSet | None:
@@ -1162,7 +1157,7 @@ def run_tune(base: ParameterSet, spec: TuneSpec, *, backend: Any = None,
     result = _result(base, spec, state, stop_reason, elapsed0 + time.perf_counter() - started,
                      backend, inputs or {})
     if folder is not None:
-        write_tune(result, folder.path)
+        result = replace(result, paths=tuple(write_tune(result, folder.path)))
     return result
 
 
@@ -1397,36 +1392,48 @@ def write_tune(result: TuneResult, out_dir: str | Path) -> list[Path]:
 
 def convergence_plot(result: TuneResult):
     """Objective of the feasible candidates and best so far (top); constraint violation of the
-    infeasible ones by tier (bottom); against the number of gain sets evaluated."""
+    infeasible ones by tier (bottom); against the number of gain sets evaluated.  A panel with
+    nothing to draw is left out: a run without a feasible candidate (nor a start objective) shows
+    the violation alone, one whose candidates were all feasible the objective alone."""
     import matplotlib.pyplot as plt
 
-    fig, (ax_j, ax_v) = plt.subplots(2, 1, figsize=(9, 7), sharex=True, layout="constrained")
     hist = result.history
     idx = np.array([c["index"] for c in hist])
     feas = np.array([c["feasible"] for c in hist], dtype=bool)
     obj = np.array([np.nan if c["objective"] is None else c["objective"] for c in hist])
-    if feas.any():
-        ax_j.plot(idx[feas], obj[feas], ".", color="tab:blue", ms=4, label="feasible candidate")
-        best = np.fmin.accumulate(np.where(feas, obj, np.nan))
-        ax_j.plot(idx, best, "-", color="k", lw=1.5, label="best feasible so far")
-    if result.start["objective"] is not None:
-        ax_j.axhline(result.start["objective"], color="tab:red", ls="--", lw=1,
-                     label="start" + ("" if result.start["feasible"] else " (infeasible)"))
-    ax_j.set_yscale("log")
-    ax_j.set_ylabel(f"objective ({result.spec.risk} case)")
-    ax_j.legend(fontsize=8)
-    for tier, color, label in ((2, "tab:red", "fails on the nominal plant"),
-                               (1, "tab:orange", "fails on a scenario")):
-        sel = np.array([c["tier"] == tier for c in hist], dtype=bool)
-        if sel.any():
+    start = result.start["objective"]
+    tiers = [(np.array([c["tier"] == tier for c in hist], dtype=bool), color, label)
+             for tier, color, label in ((2, "tab:red", "fails on the nominal plant"),
+                                        (1, "tab:orange", "fails on a scenario"))]
+    tiers = [t for t in tiers if t[0].any()]
+    panels = (["objective"] if feas.any() or start is not None else []) + (["violation"] if tiers else [])
+    fig, axes = plt.subplots(max(len(panels), 1), 1, figsize=(9, 3.5 * max(len(panels), 1) + 0.5),
+                             sharex=True, layout="constrained", squeeze=False)
+    axes = dict(zip(panels, axes[:, 0], strict=False))
+    if (ax_j := axes.get("objective")) is not None:
+        if feas.any():
+            ax_j.plot(idx[feas], obj[feas], ".", color="tab:blue", ms=4, label="feasible candidate")
+            best = np.fmin.accumulate(np.where(feas, obj, np.nan))
+            ax_j.plot(idx, best, "-", color="k", lw=1.5, label="best feasible so far")
+        if start is not None:
+            ax_j.axhline(start, color="tab:red", ls="--", lw=1,
+                         label="start" + ("" if result.start["feasible"] else " (infeasible)"))
+        ax_j.set_yscale("log")
+        ax_j.set_ylabel(f"objective ({result.spec.risk} case)")
+        ax_j.legend(fontsize=8)
+    if (ax_v := axes.get("violation")) is not None:
+        for sel, color, label in tiers:
             ax_v.plot(idx[sel], [hist[i]["violation"] for i in np.flatnonzero(sel)], ".",
                       color=color, ms=4, label=label)
-    ax_v.set_yscale("log")
-    ax_v.set_ylabel("constraint violation V")
-    ax_v.set_xlabel("gain sets evaluated")
-    ax_v.legend(fontsize=8)
-    ax_j.set_title(f"flexdesign tune: CMA-ES, population {result.spec.population}, "
-                   f"seed {result.spec.seed}")
+        ax_v.set_yscale("log")
+        ax_v.set_ylabel("constraint violation V")
+        ax_v.legend(fontsize=8)
+    ax = fig.axes[-1]
+    ax.set_xlabel("gain sets evaluated")
+    if not panels:  # no gain set evaluated (a budget spent before the first generation)
+        ax.text(0.5, 0.5, "no gain set evaluated", ha="center", va="center", transform=ax.transAxes)
+    fig.axes[0].set_title(f"flexdesign tune: CMA-ES, population {result.spec.population}, "
+                          f"seed {result.spec.seed}" + ("" if feas.any() else ": no feasible candidate"))
     return fig
 
 

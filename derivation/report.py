@@ -57,15 +57,31 @@ CHECKS: tuple[Callable[[], CheckResult], ...] = (
 """Every check, in paper order (model, controller, proof, smoothing)."""
 
 
-def run_checks() -> tuple[CheckResult, ...]:
+def run_checks(*, progress: Callable[[int, int, str], None] | None = None
+               ) -> tuple[CheckResult, ...]:
     """Run all checks in :data:`CHECKS`.
+
+    Parameters
+    ----------
+    progress : callable, optional
+        ``progress(done, total, current)`` before each check (``current``: ``module.check``, the
+        one about to run) and once at the end (``done == total``, ``current`` empty); e.g.
+        :func:`flexdesign.progress.counter` (``flexdesign verify`` passes one).
 
     Returns
     -------
     tuple of CheckResult
         One result per check, in paper order.
     """
-    return tuple(check() for check in CHECKS)
+    results = []
+    for i, check in enumerate(CHECKS):
+        if progress is not None:
+            module = check.__module__.rsplit(".", 1)[-1]
+            progress(i, len(CHECKS), f"{module}.{check.__name__.removeprefix('check_')}")
+        results.append(check())
+    if progress is not None:
+        progress(len(CHECKS), len(CHECKS), "")
+    return tuple(results)
 
 
 def report_entries(results: tuple[CheckResult, ...]) -> list[dict]:

@@ -496,6 +496,32 @@ class ProcessBackend(SerialBackend):
             self._pool = None
 
 
+#: Seconds a Dask scheduler given by its address has to answer before the study is refused.
+SCHEDULER_TIMEOUT_S = 10.0
+
+
+def _scheduler_address(address: Any) -> str:
+    """``address`` checked to be a Dask scheduler's ``tcp://host:port`` (or ``host:port``; the
+    schemes tls, ws, wss, ucx too), else a ParameterError naming --scheduler and that form."""
+    from distributed.comm import registry
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    form = "expected a Dask scheduler address tcp://host:port (e.g. tcp://127.0.0.1:8786)"
+    if not isinstance(address, str):
+        raise ParameterError(f"--scheduler: {form}, got {address!r}")
+    try:
+        scheme, location = parse_address(address, strict=False)
+        host, port = parse_host_port(location)
+    except ValueError as exc:
+        raise ParameterError(f"--scheduler: {form}, got {address!r} ({exc})") from None
+    if scheme not in registry.backends or scheme == "inproc":
+        raise ParameterError(f"--scheduler: {form}, got {address!r} (unknown scheme {scheme!r})")
+    if not host or not 1 <= port <= 65535:
+        raise ParameterError(f"--scheduler: {form}, got {address!r} "
+                             + ("(no host)" if not host else f"(port {port} is not 1..65535)"))
+    return address
+
+
 #: Dask settings of the LocalCluster's workers (no statistical profiler, a slow system monitor).
 _QUIET_WORKERS = {"distributed.worker.profile.enabled": False,
                   "distributed.admin.system-monitor.interval": "5s"}
@@ -523,16 +549,22 @@ class DaskBackend(SerialBackend):
             # the workers' statistical profiler (a stack sample every 10 ms) and a system monitor
             # twice a second cost 10-20 % of a compiled loop's throughput on two cores; a study's
             # workers need neither (measured with benchmarks/batch.py)
+            # no dashboard; the scheduler's HTTP server (health routes) on a free port, not 8787:
+            # a second cluster on the machine would warn "Port 8787 is already in use"
             with dask.config.set(_QUIET_WORKERS):
                 self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                            processes=True, dashboard_address=None)
+                                            processes=True, dashboard_address=None,
+                                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
             self.client = Client(self.cluster)
             self.description = f"Dask LocalCluster, {workers} workers"
         else:
+            address = _scheduler_address(address)
             try:
-                self.client = Client(address, timeout="10s")
+                self.client = Client(address, timeout=f"{SCHEDULER_TIMEOUT_S:g}s")
             except (OSError, TimeoutError) as exc:
-                raise ParameterError(f"--scheduler: cannot connect to {address} ({exc})") from None
+                raise ParameterError(f"--scheduler: no Dask scheduler answered at {address} within "
+                                     f"{SCHEDULER_TIMEOUT_S:g} s: is one running there (dask "
+                                     f"scheduler) and reachable? ({exc})") from None
             self.description = f"Dask scheduler {address}"
         self.workers = max(1, sum(self.client.nthreads().values()))
         self.retries = retries

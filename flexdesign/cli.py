@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from . import defaults as D
@@ -26,18 +27,36 @@ from .options import (
     STUDY,
     Parser,
     add_option,
+    out_default,
 )
 from .params import load_params
+from .progress import counter, reporting
 from .study import StudyFolder, fraction_progress
 
 __all__ = ["main", "COMMANDS"]
 
-def _out(args: argparse.Namespace, default: str, suffix: str | None = None) -> Path:
-    """The --out path (default under results/), checked creatable and writable before any work."""
-    out = Path(args.out or default)
+def _out(args: argparse.Namespace) -> Path:
+    """The --out path (default: the command's own ``results/<command>``, or the file in it its
+    row names, :func:`flexdesign.options.out_default`), checked creatable and writable before
+    any work."""
+    entry = next(e for e in COMMANDS[args.command][3] if e.partition("=")[0] == "out")
+    file = entry.partition("=")[2].removeprefix("file:")
+    suffix = Path(file).suffix if file else None
+    out = Path(args.out or out_default(args.command, entry, vars(args)))
     if suffix is not None and out.suffix != suffix:
         raise ParameterError(f"--out: must end in {suffix}, got {out}")
     return check_writable(out, name="--out", folder=suffix is None)
+
+
+def _shown(path: str | Path) -> str:
+    """``path`` relative to the current directory when it is under it, else absolute."""
+    full, here = Path(os.path.abspath(path)), Path.cwd()
+    return str(full.relative_to(here)) if full.is_relative_to(here) else str(full)
+
+
+def _wrote(paths: Iterable[str | Path], note: str = "") -> None:
+    """Print the files a command wrote, every command the same way: ``wrote A, B, ... (note)``."""
+    print("wrote " + ", ".join(map(_shown, paths)) + (f" ({note})" if note else ""))
 
 
 def _given(options, **names: str) -> dict:
@@ -62,7 +81,7 @@ def _backend(args: argparse.Namespace):
 
 def _study(args: argparse.Namespace, names: tuple[str, ...], may_change: tuple[str, ...] = ()):
     """(inputs, folder, resume) of the study (:meth:`flexdesign.study.StudyFolder.open`)."""
-    out = None if args.resume else _out(args, f"{D.OUT_DIR}/{args.command}")
+    out = None if args.resume else _out(args)
     inputs, folder = StudyFolder.open(args.command, {k: getattr(args, k) for k in names}, out=out,
                                       resume=args.resume, may_change=may_change)
     args.resume_command = folder.resume_command  # printed on Ctrl-C
@@ -71,10 +90,11 @@ def _study(args: argparse.Namespace, names: tuple[str, ...], may_change: tuple[s
 
 def _reproduce(args: argparse.Namespace) -> int:
     from .experiment import run_experiment, write_outputs
-    out = _out(args, D.OUT_DIR)
+    out = _out(args)
     result = run_experiment(load_params(args.config), progress=fraction_progress(),
                             **_given(args, duration="duration"))
-    print(result.summary() + "\nwrote " + ", ".join(map(str, write_outputs(result, out))))
+    print(result.summary())
+    _wrote(write_outputs(result, out))
     return EXIT_OK
 
 
@@ -82,11 +102,12 @@ def _run(args: argparse.Namespace) -> int:
     from flexdesign.analysis.shaping import resolve_shaper
 
     from .experiment import run_law, write_outputs
-    out = _out(args, f"{D.OUT_DIR}/run")
+    out = _out(args)
     params, shaper = resolve_shaper(load_params(args.config))
     result = run_law(params, progress=fraction_progress(), shaper_source=shaper.get("source", "configured"),
                      **_given(args, duration="duration"))
-    print(result.summary() + "\nwrote " + ", ".join(map(str, write_outputs(result, out))))
+    print(result.summary())
+    _wrote(write_outputs(result, out))
     return EXIT_OK
 
 
@@ -105,9 +126,11 @@ def _verify(args: argparse.Namespace) -> int:
     if not law.same_table(get_law("adaptive")):
         raise ParameterError(f"--config: verify checks the paper's derivation and its law's stability "
                              f"proof; the config's law is {law.name!r}, which has no proof here")
-    out, results = _out(args, D.OUT_DIR), run_checks()
+    out = _out(args)
+    results = run_checks(progress=counter("checks", unit="check"))
     paths = write_report(out, results=results)
-    print("\n".join(summary_lines(results)) + "\nwrote " + ", ".join(map(str, paths)))
+    print("\n".join(summary_lines(results)))
+    _wrote(paths)
     if args.strict and (failed := [r.id for r in results if r.status == "fails"]):
         print(f"FAILED (--strict): {len(failed)} check(s) fail: {', '.join(failed)}")
         return EXIT_FAILED
@@ -116,10 +139,22 @@ def _verify(args: argparse.Namespace) -> int:
 
 def _analyze(args: argparse.Namespace) -> int:
     from flexdesign.analysis.report import write_analysis
-    out = _out(args, D.OUT_DIR)
+    out = _out(args)
     path = write_analysis(load_params(args.config), out, progress=lambda m: print(f"  {m}", file=sys.stderr))
-    print(f"wrote {path} and plots in {out}")
+    report = json.loads(path.read_text("utf-8"))  # what it wrote: the plots and the check's verdict
+    print(_verdict(report["check"]))
+    _wrote([out / name for name in report["plots"]] + [path])
     return EXIT_OK
+
+
+def _verdict(check: dict) -> str:
+    """The check's verdict of an ``analysis.json``: ``check: PASS (...)`` or ``check: FAIL (...)``
+    and its problems (analyze reports it; ``flexdesign check`` exits 1 on it)."""
+    converged = {True: "converged", False: "NOT converged", None: "fixed"}[check["converged"]]
+    lines = [f"check: {'PASS' if check['passed'] else 'FAIL'} at N = {check['modes_used']} assumed "
+             f"modes ({converged}; phase margin >= {check['min_phase_margin_deg']:g} deg, gain margin "
+             f">= {check['min_gain_margin_db']:g} dB, {check['delay_samples']}-sample delay)"]
+    return "\n".join(lines + [f"  - {problem}" for problem in check["failures"]])
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -155,7 +190,8 @@ def _robustness(args: argparse.Namespace) -> int:
                                 resume=resume, inputs=inputs,
                                 **_given(inputs, duration="duration", design="design"),
                                 **_given(args, chunk_size="chunk_size"))
-    print(f"{result.summary()}; wrote {out}/runs.parquet, robustness.json and plots")
+    print(result.summary())
+    _wrote(result.paths)
     if (limit := args.max_failure_probability) is not None and not result.failure_probability <= limit:
         print(f"FAILED: failure probability {result.failure_probability:.3f} > {limit:g}")
         return EXIT_FAILED
@@ -173,22 +209,26 @@ def _tune(args: argparse.Namespace) -> int:
     with _backend(args) as backend:
         print(f"tune: {spec.describe()}; {backend.description}")
         result = run_tune(params, spec, backend=backend, out_dir=out, resume=resume, inputs=inputs)
-    print(f"{result.summary()}; wrote {out}/" + ("tuned.toml, " if result.best is not None else "")
-          + "tune_report.json and plots")
+    print(result.summary())
+    _wrote(result.paths)
     return EXIT_OK if result.best is not None else EXIT_FAILED
 
 
 def _export_fmu(args: argparse.Namespace) -> int:
     from flexdesign.fmu.export import export_kind
     from flexdesign.fmu.validate import describe_fmu
-    out = _out(args, f"{D.OUT_DIR}/{args.kind}.fmu", suffix=".fmu")
+    out = _out(args)
     if args.kind == "plant" and args.timing is not None:
         raise ParameterError("--timing: applies to the closed loop and the controller; the plant "
                              "has no controller, leave it out")
     path = export_kind(args.kind, load_params(args.config), out, **_given(
         args, fmi_version="fmi_version", interface="interface", timing="timing",
         reference_duration="duration", platforms="platforms"))
-    print(f"wrote {path} ({describe_fmu(path)}) and {path.stem}_ref.csv, _in.csv, _ref.opt")
+    # the compatibility files written with it (_in.csv only when the FMU has inputs), not older ones
+    written = [p for suffix in ("_ref.csv", "_in.csv", "_ref.opt")
+               if (p := path.with_name(path.stem + suffix)).exists()
+               and p.stat().st_mtime_ns >= path.stat().st_mtime_ns]
+    _wrote([path, *written], note=describe_fmu(path))
     return EXIT_OK
 
 
@@ -197,19 +237,35 @@ def _compare(args: argparse.Namespace) -> int:
     from flexdesign.analysis.robustness import LinearVerdicts
 
     from .uncertainty import load_uncertainty
-    out, base = _out(args, f"{D.OUT_DIR}/compare"), load_params(args.config)
-    items = compare_items(base, args.laws or D.COMPARE_LAWS, shaper=args.shaper)
-    if args.uncertainty is None and (args.runs is not None or args.seed is not None):
+    args.laws = args.laws and [_law_file_absolute(text) for text in args.laws]
+    inputs, out, resume = _study(args, ("laws", "config", "shaper", "duration", "uncertainty", "runs",
+                                        "seed", *CHECK.values()))
+    base = load_params(inputs.get("config"))
+    items = compare_items(base, inputs.get("laws") or D.COMPARE_LAWS, shaper=inputs.get("shaper"))
+    if "uncertainty" not in inputs and ("runs" in inputs or "seed" in inputs):
         raise ParameterError("--runs, --seed: draw the uncertainty runs; give --uncertainty SPEC.toml")
-    spec = None if args.uncertainty is None else load_uncertainty(args.uncertainty, base).with_options(
-        runs=args.runs, seed=args.seed)
+    spec = None if "uncertainty" not in inputs else load_uncertainty(
+        inputs["uncertainty"], base).with_options(runs=inputs.get("runs"), seed=inputs.get("seed"))
     with _backend(args) as backend:
         result = run_compare(base, items, uncertainty=spec, backend=backend,
-                             linear=LinearVerdicts(**_check_kwargs(args, base)),
-                             progress=lambda m: print(f"  {m}", file=sys.stderr),
-                             **_given(args, duration="duration"))
-    print(result.summary() + "wrote " + ", ".join(map(str, write_compare(result, out))))
+                             linear=LinearVerdicts(**_check_kwargs(inputs, base)),
+                             progress=lambda m: print(f"  {m}", file=sys.stderr), out_dir=out,
+                             resume=resume, inputs=inputs, **_given(inputs, duration="duration"))
+    print(result.summary(), end="")
+    _wrote(write_compare(result, out))
     return EXIT_OK
+
+
+def _law_file_absolute(text: str) -> str:
+    """A ``--laws`` item with its file (``FILE.toml``, ``file.py:Class``) made absolute, so that a
+    resumed comparison finds it from any folder (the label stays the file's stem or the class)."""
+    spec, plus, shaper = text.partition("+")
+    name, colon, cls = spec.partition(":")
+    if spec.endswith(".toml"):
+        spec = os.path.abspath(spec)
+    elif colon and name.endswith(".py"):
+        spec = f"{os.path.abspath(name)}:{cls}"
+    return spec + plus + shaper
 
 
 def _validate_fmu(args: argparse.Namespace) -> int:
@@ -222,26 +278,29 @@ def _validate_fmu(args: argparse.Namespace) -> int:
 
 def _export_ssp(args: argparse.Namespace) -> int:
     from flexdesign.fmu.ssp import export_ssp
-    out = _out(args, f"{D.OUT_DIR}/closed-loop.ssp", suffix=".ssp")
+    out = _out(args)
     path = export_ssp(load_params(args.config), out, **_given(args, fmi_version="fmi_version"))
-    print(f"wrote {path} (plant + controller Co-Simulation FMUs, connections, parameter set)")
+    _wrote([path], note="plant + controller Co-Simulation FMUs, connections, parameter set")
     return EXIT_OK
 
 
+_FMU_OUT = "out=file:{kind}.fmu"  # export-fmu's --out: results/export-fmu/<kind>.fmu
 #: name -> (runner, what it does, example, options); ``out`` and ``duration`` carry their subject and
-#: default: ``out=folder`` results/, ``out=file:KIND.fmu`` results/KIND.fmu, ``out`` results/<name>.
+#: default: ``out`` the command's own folder results/<name>, ``out=file:NAME`` the file NAME in it
+#: (``{kind}``: the option's value; :func:`flexdesign.options.out_default`).
 COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str, str, tuple[str, ...]]] = {
     "reproduce": (_reproduce, "simulate the paper's experiment: the adaptive controller and two baselines",
-                  "flexdesign reproduce", ("config", "duration=each run", "out=folder")),
+                  "flexdesign reproduce", ("config", "duration=each run", "out")),
     "run": (_run, "simulate the configured law on the paper's trajectory: metrics (tip included), time "
             "series, run.png", "flexdesign run --config examples/controllers/pd_strain.toml",
             ("config", "duration=the run", "out")),
     "modes": (_modes, "natural frequencies (exact and N-mode) for clamped and free hub",
               "flexdesign modes --modes 5 --json", ("config", "modes", "json")),
     "verify": (_verify, "machine-check the paper's derivation and proof (a report: exit 0 whatever it "
-               "finds, unless --strict)", "flexdesign verify", ("config", "out=folder", "strict")),
-    "analyze": (_analyze, "linear analysis: margins, poles, filter, noise, spillover, gain maps",
-                "flexdesign analyze --config my_gains.toml", ("config", "out=folder")),
+               "finds, unless --strict)", "flexdesign verify", ("config", "out", "strict")),
+    "analyze": (_analyze, "linear analysis: margins, poles, filter, noise, spillover, gain maps, and "
+                "the check's verdict (a report: exit 0 whatever it finds)",
+                "flexdesign analyze --config my_gains.toml", ("config", "out")),
     "check": (_check, "stability check of a gain set, converged in the number of modes (exit 1 when it "
               "fails)", "flexdesign check --config examples/checked_gains.toml\n  flexdesign check "
               "--modes 3    # fixed N", ("config", *CHECK.values(), "modes")),
@@ -250,20 +309,24 @@ COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str, str, tuple[s
                    ("config", "uncertainty", "runs", "duration=each run", *CHECK.values(), "check_modes",
                     "no_linear", "design", "max_failure_probability", "chunk_size", *STUDY)),
     "tune": (_tune, "tune controller gains: pass the check on every scenario, least worst-case error and "
-             "noise (CMA-ES)", "flexdesign tune --workers 2\n  flexdesign tune --resume results/tune",
+             "noise (CMA-ES)", "flexdesign tune --workers 2\n  flexdesign tune --resume "
+             + out_default("tune"),
              ("config", "spec", "budget", *CHECK.values(), *STUDY)),
     "export-fmu": (_export_fmu, "export an FMU of the closed loop, the plant or the controller",
                    "flexdesign export-fmu --kind closed-loop --fmi-version 3 --interface me",
                    ("config", "kind", "fmi_version", "interface", "timing",
-                    "duration=the reference output shipped in the FMU", "platforms", "out=file:KIND.fmu")),
+                    "duration=the reference output shipped in the FMU", "platforms", _FMU_OUT)),
     "compare": (_compare, "compare laws on the same arm: nominal run, converged check and, with an "
                 "uncertainty spec, failure probabilities on the same draws", "flexdesign compare --laws "
                 "examples/tuned_gains.toml,pd_strain,lqg+zvd --uncertainty examples/uncertainty.toml\n"
-                "  flexdesign compare --laws lqg --shaper zvd",
-                ("laws", "config", "shaper", "duration=each run", "uncertainty", "runs", "seed",
-                 *CHECK.values(), "workers", "backend", "scheduler", "out")),
-    "validate-fmu": (_validate_fmu, "validate an FMU and compare it with the in-process model", "flexdesign"
-                     " validate-fmu results/closed-loop.fmu", ("file", "config", "duration=the runs")),
+                "  flexdesign compare --laws lqg --shaper zvd\n  flexdesign compare --resume "
+                + out_default("compare"),
+                ("laws", "config", "shaper", "duration=each run", "uncertainty", "runs", *CHECK.values(),
+                 *STUDY)),
+    "validate-fmu": (_validate_fmu, "validate an FMU and compare it with the in-process model",
+                     "flexdesign validate-fmu "
+                     + out_default("export-fmu", _FMU_OUT, {"kind": "closed-loop"}),
+                     ("file", "config", "duration=the runs")),
     "export-ssp": (_export_ssp, "export the plant and controller FMUs, wired, with their parameters, as "
                    "an SSP", "flexdesign export-ssp", ("config", "fmi_version", "out=file:closed-loop.ssp")),
 }
@@ -280,7 +343,7 @@ def _build_parser() -> argparse.ArgumentParser:
                            epilog=f"example:\n  {example}")
         for entry in options:
             add_option(p, entry, name)
-        p.set_defaults(run=run)
+        p.set_defaults(run=run, parser=p)
     return parser
 
 
@@ -288,12 +351,15 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     from flexdesign.fmu.errors import FmuExportError, FmuSimulationError, FmuValidationError
     try:
-        args = _build_parser().parse_args(argv)
+        args, extra = _build_parser().parse_known_args(argv)
+        if extra:  # reported with the subcommand's usage, not the top-level one
+            args.parser.error(f"unrecognized arguments: {' '.join(extra)}")
     except SystemExit as exc:  # --help, or a bad option (reported already)
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
     name = f"flexdesign {args.command}"
     try:
-        return args.run(args)
+        with reporting(name, whole_process=argv is None):  # steps, progress, the time in all
+            return args.run(args)
     except (ParameterError, OSError) as exc:
         text = exc if isinstance(exc, ParameterError) else f"{exc.strerror or exc}: {exc.filename or ''}"
         print(f"{name}: error: {str(text).rstrip(': ')}", file=sys.stderr)

@@ -70,6 +70,7 @@ __all__ = [
     "SampledParts",
     "sampled_loop",
     "structure_key",
+    "structure_difference",
     "parameter_values",
     "default_substeps",
 ]
@@ -553,6 +554,71 @@ _KEY_FIELDS = ("modes", "friction model", "voltage saturation", "drive lag", "ga
 def _key_difference(a: tuple, b: tuple) -> str:
     return ", ".join(f"{name} {x!r} vs {y!r}" for name, x, y in zip(_KEY_FIELDS, a, b, strict=True)
                      if x != y)
+
+
+#: The configuration key behind each entry of :func:`structure_key`, and for a yes/no entry what
+#: its key's value is when yes and when no.
+_KEY_CONFIG: tuple[tuple[str, tuple[str, str] | None], ...] = (
+    ("link.modes", None), ("friction.model", None),
+    ("drive.u_max", ("finite (a voltage limit)", "inf (no limit)")),
+    ("drive.tau_e", ("> 0 (a drive lag)", "0 (no lag)")),
+    ("sensors.gauge_filter_hz", ("> 0 (a gauge filter)", "0 (no filter)")),
+    ("controller.law", None), ("controller", None), ("sensors.ideal", None),
+    ("sensors.velocity_estimator", None), ("sensors.computation_delay", None),
+    ("sensors.gauge_adc_bits", ("> 0 (quantised)", "0 (not quantised)")),
+    ("sensors.sample_rate", None), ("trajectory.shaper", None),
+    ("RK4 sub-steps per sample (from the plant's fastest rate: link.f_1, link.f_2, link.modes, "
+     "friction, sensors.sample_rate)", None),
+)
+
+
+def _plain(value):
+    """A key's value as it comes back from JSON (lists for tuples)."""
+    return [_plain(v) for v in value] if isinstance(value, list | tuple) else value
+
+
+def _toml(value) -> str:
+    return ("true" if value else "false") if isinstance(value, bool) else \
+        repr(value) if isinstance(value, str) else f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def structure_difference(a, b, *, names: tuple[str, str] = ("", "")) -> list[str]:
+    """The configuration keys in which two :func:`structure_key` values differ, each with both
+    values (``a`` or ``b`` may have come back from JSON: lists for tuples).
+
+    E.g. ``["link.modes: 3 in the FMU, 4 in the configuration"]`` with ``names=("in the FMU",
+    "in the configuration")``; empty when the keys are equal.
+    """
+    a, b = _plain(a), _plain(b)
+    if a == b:
+        return []
+    x, y = names
+
+    def both(key: str, va: str, vb: str) -> str:
+        return f"{key}: {va}{' ' + x if x else ''}, {vb}{' ' + y if y else ''}"
+
+    if len(a) != len(_KEY_CONFIG) or len(b) != len(_KEY_CONFIG):
+        return [both("structure", repr(a), repr(b))]
+    out = []
+    for i, ((key, flag), va, vb) in enumerate(zip(_KEY_CONFIG, a, b, strict=True)):
+        # another law has other options; other modes or friction other sub-steps: said once
+        if va == vb or key == "controller" and a[i - 1] != b[i - 1] or i == len(a) - 1 and out:
+            continue
+        if key != "controller":
+            out.append(both(key, *((flag[0] if v else flag[1]) if flag else _toml(v)
+                                   for v in (va, vb))))
+            continue
+        (ida, opts_a, na), (idb, opts_b, nb) = va, vb
+        if ida != idb:  # the same law's name, another law's code
+            out.append(both("controller.law", ".".join(map(str, ida[:2])), ".".join(map(str, idb[:2]))))
+        opts_a, opts_b = dict(map(tuple, opts_a)), dict(map(tuple, opts_b))
+        for k in sorted(set(opts_a) | set(opts_b), key=str):
+            if opts_a.get(k) != opts_b.get(k):
+                out.append(both(f"controller.{k}", *(_toml(o[k]) if k in o else "not a key"
+                                                    for o in (opts_a, opts_b))))
+        if ida == idb and opts_a == opts_b and na != nb:
+            out.append(both("controller (the law's number of states)", str(na), str(nb)))
+    return out
 
 
 def law_structure(params: ParameterSet, law: Law) -> tuple:

@@ -12,6 +12,7 @@ __all__ = [
     "MIN_GAIN_MARGIN_DB",
     "DELAY_SAMPLES",
     "MAX_CHECK_MODES",
+    "TUNE_MIN_POPULATION",
     "OUT_DIR",
     "FMI_VERSION",
     "FMU_INTERFACE",
@@ -31,7 +32,11 @@ DELAY_SAMPLES = 1
 #: Cap of the check's convergence study in the number of assumed modes (the model allows up to
 #: :data:`flexdesign.params.MAX_MODES`).
 MAX_CHECK_MODES = 8
-#: Folder every command writes into unless told otherwise (``--out``).
+#: Smallest CMA-ES population of a tuning spec (CMA-ES needs two candidates per generation to rank
+#: them); a tuning budget is at least the spec's population, one generation.
+TUNE_MIN_POPULATION = 2
+#: Folder the commands write into unless told otherwise (``--out``): each command its own
+#: ``OUT_DIR/<command>`` (:func:`flexdesign.options.out_default`).
 OUT_DIR = "results"
 #: FMI version of an exported FMU (2.0: what nearly every importer reads).
 FMI_VERSION = 2

@@ -18,8 +18,9 @@ class RenamedKeyWarning(FutureWarning):
     """A configuration key was renamed: the old name still works, mapped to the new one."""
 
 
-class CalibrationError(ValueError):
-    """The link cannot be calibrated to the requested natural frequencies."""
+class CalibrationError(ParameterError):
+    """The link cannot be calibrated to the requested natural frequencies (bad input: a
+    :class:`ParameterError`)."""
 
 
 class CompilerError(RuntimeError):

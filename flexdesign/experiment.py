@@ -42,6 +42,7 @@ from .errors import ParameterError
 from .files import write_atomic, write_json
 from .params import ParameterSet
 from .plant import link_calibration
+from .progress import step
 from .simulate import SimulationResult, simulate
 from .trajectory import segments, trajectory_shaper
 
@@ -83,9 +84,11 @@ class ExperimentResult:
 
     def summary(self) -> str:
         """What ran, the comparison table (worst dwell/move values per controller), how the
-        figures move with N + 2 modes (when the runs were repeated so), and the wall time with
-        the part spent building and compiling loops (paid once per model structure: compiled
-        loops are cached, see :mod:`flexdesign.compile`)."""
+        figures move with N + 2 modes (when the runs were repeated so), and the wall time of
+        the runs and their metrics (``metrics["wall_time_s"]``: not the process's start-up and
+        imports, nor plots and files, which come after) with the part spent building and
+        compiling loops (paid once per model structure: compiled loops are cached, see
+        :mod:`flexdesign.compile`)."""
         m, p = self.metrics, self.params
         sensors = f"{p.link.modes} modes, sensors {'ideal' if p.sensors.ideal else 'realistic'}"
         if set(self.runs) == set(PAPER_CONTROLLERS):
@@ -98,8 +101,9 @@ class ExperimentResult:
         lines = [head, _comparison_table(m)]
         if "truncation" in m:
             lines.append(_truncation_table(m["truncation"]))
-        lines.append(f"wall time {m['wall_time_s']:.2f} s, of which {m['compile_time_s']:.2f} s "
-                     "building and compiling loops (cached for later runs)")
+        lines.append(f"runs and metrics: wall time {m['wall_time_s']:.2f} s, of which "
+                     f"{m['compile_time_s']:.2f} s building and compiling loops (cached for later "
+                     "runs; start-up, plots and files not counted)")
         return "\n".join(lines)
 
 
@@ -381,7 +385,13 @@ def _timeseries_csv(result: ExperimentResult) -> bytes:
 
 def write_outputs(result: ExperimentResult, out_dir: Path) -> list[Path]:
     """Write the figures, timeseries.csv and metrics.json into ``out_dir``: figure3.png (the
-    paper's law) and comparison.png for several runs, run.png for one law's run."""
+    paper's law) and comparison.png for several runs, run.png for one law's run (a
+    :func:`flexdesign.progress.step`)."""
+    with step("plotting and writing the figures, timeseries.csv and metrics.json"):
+        return _write_outputs(result, Path(out_dir))
+
+
+def _write_outputs(result: ExperimentResult, out_dir: Path) -> list[Path]:
     from .plots import comparison_plot, figure3_plot, run_plot, save_figure, shaper_sensitivity_plot
     from .shaping import sensitivity
 

@@ -10,6 +10,7 @@ creates 0600).
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -116,7 +117,8 @@ def check_writable(path: str | Path, *, name: str, folder: bool = True) -> Path:
     path = Path(path)
     if path.exists():
         if folder and not path.is_dir():
-            raise ParameterError(f"{name}: {path} exists and is not a folder")
+            raise ParameterError(f"{name}: {path} exists and is not a folder"
+                                 + (": it is a file (give a folder)" if path.is_file() else ""))
         if not folder and path.is_dir():
             raise ParameterError(f"{name}: {path} is a folder, not a file")
     probe = path if folder else path.parent
@@ -129,6 +131,35 @@ def check_writable(path: str | Path, *, name: str, folder: bool = True) -> Path:
         with tempfile.TemporaryFile(dir=ancestor):
             pass
     except OSError as exc:
+        fs = _file_system(ancestor)
+        if fs in _KERNEL_FILE_SYSTEMS or exc.errno == errno.ENOENT:  # the folder exists
+            where = f"is on the kernel's {fs} file system, which" if fs in _KERNEL_FILE_SYSTEMS \
+                else "is a folder that"
+            raise ParameterError(f"{name}: cannot create {path}: {ancestor} {where} accepts no "
+                                 f"new files; choose another folder") from None
         raise ParameterError(f"{name}: cannot write into {ancestor} "
                              f"({exc.strerror or exc})") from None
     return path
+
+
+#: File systems of the kernel's own (``/proc``, ``/sys`` ...): no new files can be made there.
+_KERNEL_FILE_SYSTEMS = frozenset({"proc", "sysfs", "cgroup", "cgroup2", "debugfs", "tracefs",
+                                  "securityfs", "configfs", "pstore", "bpf", "efivarfs"})
+
+
+def _file_system(path: Path) -> str | None:
+    """The type of the file system ``path`` is on (Linux: /proc/self/mounts), or None."""
+    try:
+        mounts = Path("/proc/self/mounts").read_text().splitlines()
+    except OSError:
+        return None
+    target, best = os.path.realpath(path), ("", None)
+    for line in mounts:
+        fields = line.split()
+        if len(fields) < 3:
+            continue
+        point = fields[1].replace("\\040", " ")
+        inside = target == point or target.startswith(point.rstrip("/") + "/")
+        if inside and len(point) >= len(best[0]):
+            best = (point, fields[2])
+    return best[1]

@@ -2,20 +2,26 @@
 and help (:data:`OPTIONS`), with the groups several subcommands share (:data:`CHECK`,
 :data:`STUDY`).  Options default to ``None``, leaving the value to the library; the help quotes
 the defaults from :mod:`flexdesign.defaults`.  A bad value exits 2 naming the option and the rule.
+
+An option's help speaks of the command it is shown in: a text with ``{command}`` (and, for
+``--out`` and ``--duration``, ``{what}`` and ``{default}``) filled per command, or one text per
+command (a dict; ``"*"``: every other command).  Every command writes into its own folder,
+``results/<command>`` (:func:`out_default`).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 from . import defaults as D
 from .params import MAX_MODES
 
-__all__ = ["OPTIONS", "CHECK", "STUDY", "Parser", "add_option", "EXIT_OK", "EXIT_FAILED",
-           "EXIT_BAD_INPUT", "EXIT_INTERRUPTED"]
+__all__ = ["OPTIONS", "CHECK", "STUDY", "Parser", "add_option", "out_default", "EXIT_OK",
+           "EXIT_FAILED", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED"]
 
 #: Exit codes: success; checked and failed; bad input; interrupted.
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -28,10 +34,11 @@ class Parser(argparse.ArgumentParser):
 
 
 def _number(low: float, *, integer: bool = False, strict: bool = False,
-            high: float = math.inf) -> Callable[[str], float]:
-    """argparse type: a finite number (an integer) >= low (> low when strict), <= high."""
+            high: float = math.inf, why: str = "") -> Callable[[str], float]:
+    """argparse type: a finite number (an integer) >= low (> low when strict), <= high (``why``:
+    the reason of the rule, in the message)."""
     rule = f"{'an integer' if integer else 'a number'} {'>' if strict else '>='} {low:g}" + (
-        "" if high == math.inf else f" and <= {high:g}")
+        "" if high == math.inf else f" and <= {high:g}") + (f" ({why})" if why else "")
 
     def parse(text: str) -> float:
         try:
@@ -55,12 +62,30 @@ def _names(text: str) -> list[str]:
     return names
 
 
-def _o(kind, meta: str | tuple | None, help_: str, **kw) -> dict:
-    """An option: its type (or ``bool``: a flag), metavar (or a tuple of choices), help."""
+def _o(kind, meta: str | tuple | None, help_: str | Mapping[str, str], **kw) -> dict:
+    """An option: its type (or ``bool``: a flag), metavar (or a tuple of choices), help (a text,
+    or per command a text, ``"*"`` for every other command)."""
     kw |= {"action": "store_true"} if kind is bool else {"type": kind} if kind else {}
     kw |= {"choices": meta} if isinstance(meta, tuple) else {"metavar": meta} if meta else {}
     return kw | {"help": help_}
 
+
+#: Whose check the check's criteria are, per command that takes them.
+_CHECK_OF = {"check": "the check", "robustness": "each run's check",
+             "tune": "the check on every scenario", "compare": "every law's check (nominal and per draw)"}
+
+
+def _criterion(text: str, key: str, default: float) -> dict[str, str]:
+    """Help of one of the check's criteria per command: ``text`` with ``{of}`` (whose check) and
+    its default (tune: the spec's ``constraints.<key>``)."""
+    return {c: text.replace("{of}", of) + (f" (default: the spec's constraints.{key})" if c == "tune"
+                                           else f" (default {default:g})") for c, of in _CHECK_OF.items()}
+
+
+#: The smallest budget of `flexdesign tune` (one CMA-ES generation of the smallest population).
+_BUDGET = _number(D.TUNE_MIN_POPULATION, integer=True,
+                  why="one CMA-ES generation: at least the spec's population, itself >= "
+                      f"{D.TUNE_MIN_POPULATION}")
 
 #: Every option: dest -> argparse keywords (flag: --dest with dashes unless given).  ``out`` and
 #: ``duration`` take their subject and default from the subcommand's row.
@@ -68,20 +93,27 @@ OPTIONS: dict[str, dict] = {
     "config": _o(None, "FILE", "TOML file overriding preset keys (default: preset erfanian2009)"),
     "out": _o(None, None, "output {what} (default {default})"),
     "duration": _o(_number(0, strict=True), "S", f"simulated time of {{what}}, s (default {D.DURATION_S:g})"),
-    "modes": _o(_M, "N", "number of assumed modes N (default: link.modes; check: converged from there)"),
+    "modes": _o(_M, "N", {"check": "check at this number of assumed modes N only (default: converged "
+                           "in N, from link.modes up to --max-modes)",
+                           "*": "number of assumed modes N (default: link.modes)"}),
     "json": _o(bool, None, "print JSON instead of a table"),
     "strict": _o(bool, None, "exit 1 when a check fails (neither statement nor correction holds); for CI"),
-    "min_phase_margin": _o(_number(0), "DEG", "required phase margin of the check, deg (default "
-                           f"{D.MIN_PHASE_MARGIN_DEG:g}; tune: the spec's)"),
-    "min_gain_margin": _o(_number(0), "DB", "required |gain margin| of the check, dB (default "
-                          f"{D.MIN_GAIN_MARGIN_DB:g}; tune: the spec's)"),
-    "delay_samples": _o(_I, "N", "computation delay of the check's sampled loop, samples (default "
-                        f"{D.DELAY_SAMPLES}; tune: the spec's)"),
-    "max_modes": _o(_M, "N", "cap of the check's convergence in N, at least link.modes + 2 (default "
-                    f"{D.MAX_CHECK_MODES}; tune: the spec's)"),
-    "uncertainty": _o(None, "SPEC.toml", "the uncertainty spec (examples/uncertainty.toml; robustness: "
-                      "unless --resume)"),
-    "runs": _o(_N, "N", "number of runs (default: the spec's)"),
+    "min_phase_margin": _o(_number(0), "DEG", _criterion("required phase margin of {of}, deg",
+                                                         "min_phase_margin_deg", D.MIN_PHASE_MARGIN_DEG)),
+    "min_gain_margin": _o(_number(0), "DB", _criterion("required |gain margin| of {of}, dB",
+                                                       "min_gain_margin_db", D.MIN_GAIN_MARGIN_DB)),
+    "delay_samples": _o(_I, "N", _criterion("computation delay of the sampled loop in {of}, samples",
+                                            "delay_samples", D.DELAY_SAMPLES)),
+    "max_modes": _o(_M, "N", _criterion("cap of the convergence in N of {of}, at least link.modes + 2",
+                                        "max_modes", D.MAX_CHECK_MODES)),
+    "uncertainty": _o(None, "SPEC.toml", {
+        "robustness": "the uncertainty spec: what varies, the number of runs, the seed (e.g. "
+                      "examples/uncertainty.toml); required unless --resume",
+        "compare": "an uncertainty spec (e.g. examples/uncertainty.toml): every law also runs on the "
+                   "same draws of the plant (default: none, nominal runs and checks only)"}),
+    "runs": _o(_N, "N", {"robustness": "number of runs (default: the uncertainty spec's runs)",
+                         "compare": "number of draws every law runs on (default: the uncertainty "
+                                    "spec's runs; needs --uncertainty)"}),
     "check_modes": _o(None, ("converged", "run"), "N of the check: converged from the run's N (default, "
                       "as flexdesign check) or the run's N only"),
     "no_linear": _o(bool, None, "skip the linear check per run"),
@@ -91,42 +123,74 @@ OPTIONS: dict[str, dict] = {
     "max_failure_probability": _o(_number(0, high=1), "P", "exit 1 when the failure probability exceeds P"),
     "chunk_size": _o(_N, "N", "runs per task (default: 4 per worker, at most 20)"),
     "spec": _o(None, "TUNE.toml", "tuning spec (default: analysis/tune_default.toml)"),
-    "budget": _o(_N, "EVALS", "gain sets to evaluate (default: the spec's; may be raised on --resume)"),
-    "seed": _o(_I, "S", "master seed of the study (default: the spec's)"),
+    "budget": _o(_BUDGET, "EVALS", "gain sets to evaluate, at least the spec's population (one CMA-ES "
+                 f"generation; >= {D.TUNE_MIN_POPULATION}, 10 for the built-in spec and the paper's "
+                 "law) (default: the spec's budget; may be raised on --resume)"),
+    "seed": _o(_I, "S", {"tune": "seed of the CMA-ES search (default: the spec's seed)",
+                         "robustness": "master seed of the draws (default: the uncertainty spec's seed)",
+                         "compare": "master seed of the draws (default: the uncertainty spec's seed; "
+                                    "needs --uncertainty)"}),
     "workers": _o(_N, "N", "parallel workers: Dask LocalCluster of N processes, or a process pool "
                   "with --backend processes (default: serial)"),
     "backend": _o(None, ("dask", "processes"), "with --workers: Dask (default) or local process pool"),
     "scheduler": _o(None, "ADDR", "a Dask scheduler tcp://host:port (its workers import flexdesign)"),
-    "resume": _o(None, "DIR", "continue the interrupted study in DIR (inputs from DIR/study.json)"),
+    "resume": _o(None, "DIR", "continue the interrupted {command} study in DIR, keeping what it "
+                 "finished (inputs from DIR/study.json)"),
     "kind": _o(None, ("closed-loop", "plant", "controller"), "the closed loop, the plant alone (input "
                "u) or the controller alone (inputs: true signals)", required=True),
-    "fmi_version": _o(int, (2, 3), f"FMI version (default {D.FMI_VERSION})"),
+    "fmi_version": _o(int, (2, 3), {"export-ssp": "FMI version of the plant and controller FMUs "
+                                                  f"(default {D.FMI_VERSION})",
+                                    "*": f"FMI version (default {D.FMI_VERSION})"}),
     "interface": _o(None, ("cs", "me"), f"Co-Simulation or Model Exchange (default {D.FMU_INTERFACE})"),
     "timing": _o(None, ("sampled", "continuous"), "closed loop and controller: the 1 kHz digital "
                  f"controller or the continuous one (default {D.FMU_TIMING})"),
     "file": _o(None, "FILE", "the FMU (exported by flexdesign export-fmu)", flag="file"),
     "platforms": _o(None, "{native,all,LIST}", "binaries to ship: this machine's (default), all, or a "
                     "comma-separated list of x86_64-linux, x86_64-windows, aarch64-linux, x86_64-darwin, "
-                    "aarch64-darwin (mingw-w64, gcc-aarch64-linux-gnu, PyPI's ziglang); a missing "
+                    "aarch64-darwin (mingw-w64, gcc-aarch64-linux-gnu, PyPI's ziglang); this "
+                    "machine's binary is always included (validate-fmu runs it); a missing "
                     "compiler exits 2"),
     "laws": _o(_names, "LAW,...", "laws to compare, comma-separated: a name (adaptive, pd_strain, lqg, "
                "file.py:Class) at its defaults or a config FILE.toml (its [controller]), each optionally "
                f"+SHAPER (lqg+zvd); default {','.join(D.COMPARE_LAWS)}"),
     "shaper": _o(None, ("zv", "zvd", "ei"), "shape every law's reference (designed from its own loop)"),
 }
-#: The check's criteria: library keyword -> option (check, robustness, tune).
+#: The check's criteria: library keyword -> option (check, robustness, tune, compare).
 CHECK = {"min_phase_margin_deg": "min_phase_margin", "min_gain_margin_db": "min_gain_margin",
          "delay_samples": "delay_samples", "max_modes": "max_modes"}
-#: Options of the resumable studies (robustness, tune; compare has all but --resume).
+#: Options of the resumable studies (robustness, tune, compare).
 STUDY = ("seed", "workers", "backend", "scheduler", "out", "resume")
 
 
+def out_default(command: str, entry: str = "out", values: Mapping[str, object] | None = None) -> str:
+    """The default of ``command``'s ``--out``, from its row's entry: ``out``, the command's own
+    folder ``results/<command>``; ``out=file:NAME``, the file NAME in it.  ``{field}`` in NAME
+    is filled from ``values`` (the parsed options), or shown as ``FIELD`` (``values`` None: the
+    help).
+
+    >>> out_default("tune"), out_default("export-fmu", "out=file:{kind}.fmu")
+    ('results/tune', 'results/export-fmu/KIND.fmu')
+    >>> out_default("export-fmu", "out=file:{kind}.fmu", {"kind": "plant"})
+    'results/export-fmu/plant.fmu'
+    """
+    name = entry.partition("=")[2].removeprefix("file:")
+    name = (re.sub(r"\{(\w+)\}", lambda m: m.group(1).upper(), name) if values is None
+            else name.format_map(values))
+    return f"{D.OUT_DIR}/{command}" + (f"/{name}" if name else "")
+
+
 def add_option(p: argparse.ArgumentParser, entry: str, command: str) -> None:
+    """Add to ``command``'s parser ``p`` the option of its row's ``entry``: ``name``, or
+    ``name=detail`` (``duration=`` its subject; ``out=file:NAME`` a file, :func:`out_default`),
+    with the help text for this command."""
     name, _, detail = entry.partition("=")
     kw = dict(OPTIONS[name])
-    what, _, default = detail.partition(":") if name == "out" else (detail, "", "")
-    default = D.OUT_DIR if what == "folder" else f"{D.OUT_DIR}/{default or command}"
-    kw["help"] = kw["help"].format(what=what or "folder", default=default)
+    text = kw["help"] if isinstance(kw["help"], str) else kw["help"].get(command, kw["help"].get("*"))
+    if text is None:
+        raise KeyError(f"option {name!r} has no help for command {command!r}")
+    what = ("file" if detail.startswith("file:") else "folder") if name == "out" else detail
+    kw["help"] = text.format(command=command, what=what,
+                             default=out_default(command, entry) if name == "out" else "")
     if name == "out":
         kw["metavar"] = "FILE" if what == "file" else "DIR"
     p.add_argument(kw.pop("flag", "--" + name.replace("_", "-")), **kw)

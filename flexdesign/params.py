@@ -43,6 +43,7 @@ __all__ = [
     "load_params",
     "load_preset",
     "preset_names",
+    "read_toml",
 ]
 
 # rules: "positive" (> 0), "nonnegative" (>= 0), "any" (finite), "ratio" (0 <= v < 1),
@@ -243,6 +244,22 @@ class LinkParams(_Validated):
             raise ParameterError(f"link.f_2: must be > link.f_1 ({self.f_1:g} Hz), got {self.f_2:g}")
         if math.isnan(self.length) != math.isnan(self.tip_mass):
             raise ParameterError("link.length, link.tip_mass: set both or neither (neither = calibrate)")
+        try:
+            c2 = self.stiffness_per_mass
+        except OverflowError:  # thickness**2 beyond the floats
+            c2 = math.inf
+        if not (math.isfinite(c2) and c2 > 0):
+            # the key that pushes EI/(rho A) out of the floats: the largest factor (or smallest)
+            terms = {"E": math.log(self.E), "thickness": 2 * math.log(self.thickness),
+                     "density": -math.log(12.0 * self.density)}
+            big = c2 > 1
+            key = (max if big else min)(terms, key=terms.__getitem__)
+            raise ParameterError(
+                f"link.{key}: {getattr(self, key):g} is too "
+                f"{'large' if big != (key == 'density') else 'small'}: the "
+                f"strip's EI/(rho A) = E thickness^2 / (12 density) must be a finite number > 0 "
+                f"(the calibration divides by it); with link.E = {self.E:g}, link.thickness = "
+                f"{self.thickness:g}, link.density = {self.density:g} it is {c2:g}")
 
     @property
     def calibrate(self) -> bool:
@@ -507,9 +524,11 @@ def _renamed_keys(doc: Mapping[str, Any]) -> Mapping[str, Any]:
     return doc if out is None else out
 
 
-def _suggest(key: str, options: list[str]) -> str:
+def _suggest(key: str, options: list[str], *, section: bool = False) -> str:
     close = difflib.get_close_matches(key, options, n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+    if not close:
+        return ""
+    return f" (did you mean [{close[0]}]?)" if section else f" (did you mean {close[0]!r}?)"
 
 
 def _merge(base: dict[str, Any], override: Mapping[str, Any], prefix: str) -> dict[str, Any]:
@@ -539,6 +558,9 @@ def _merge_config(base: Mapping[str, Any], override: Mapping[str, Any],
     another law starts from that law's defaults.
     """
     base, override = dict(base), dict(_renamed_keys(override))
+    for key, value in override.items():  # a section's name is checked against every section's
+        if key not in base and isinstance(value, Mapping):
+            raise ParameterError(f"[{key}]: unknown section{_suggest(key, list(base), section=True)}")
     ctrl = dict(base.pop("controller", {}))
     new = override.pop("controller", {})
     if not isinstance(new, Mapping):
@@ -625,11 +647,42 @@ def preset_names() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
 
 
-def _read_toml(text: str, source: str) -> dict[str, Any]:
+def _read_toml(text: str, source: str, error: type[ParameterError] = ParameterError) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{source}: not valid TOML ({exc})") from None
+        raise error(f"{source}: not valid TOML ({exc})") from None
+
+
+def read_toml(path: str | Path, *, what: str,
+              error: type[ParameterError] = ParameterError) -> dict[str, Any]:
+    """The TOML document in the file ``path``.  Every TOML file a user gives (a config, an
+    uncertainty spec, a tune spec, a law's config for ``compare``) is read here.
+
+    Parameters
+    ----------
+    what : str
+        What the file is, to start the message with (``config``, ``--laws`` ...).
+    error : type
+        :class:`~flexdesign.errors.ParameterError` or a subclass, raised instead.
+
+    Raises
+    ------
+    ParameterError
+        ``<what>: ...`` naming the file: it cannot be read (missing, a folder), is not UTF-8
+        text, or is not valid TOML.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise error(f"{what}: cannot read {path} ({exc.strerror or exc})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{what}: {path} is not UTF-8 text (byte {data[exc.start]:#04x} at offset "
+                    f"{exc.start}); TOML files are UTF-8: save it as UTF-8") from None
+    return _read_toml(text, f"{what}: {path}", error)
 
 
 def _preset_dict(name: str) -> dict[str, Any]:
@@ -670,11 +723,7 @@ def load_params(config: str | Path | None = None, *, preset: str = "erfanian2009
     if config is None:
         return load_preset(preset)
     path = Path(config)
-    try:
-        text = path.read_text("utf-8")
-    except OSError as exc:
-        raise ParameterError(f"config: cannot read {path} ({exc.strerror})") from None
-    user = _read_toml(text, str(path))
+    user = read_toml(path, what="config")
     base_name = user.pop("preset", preset)
     if not isinstance(base_name, str):
         raise ParameterError("preset: expected a preset name (string)")

@@ -53,14 +53,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from functools import lru_cache
-from math import isinf, pi
+from math import isfinite, isinf, pi
 
 import casadi as ca
 import numpy as np
 
 from . import friction as fr
 from .beam import Calibration, ModalShapes, calibrate, eigenvalues, evaluate_mode, modal_shapes
-from .errors import ParameterError
+from .errors import CalibrationError, ParameterError
 from .params import (
     MAX_MODES,
     DriveParams,
@@ -295,14 +295,41 @@ def link_calibration(params: ParameterSet) -> Calibration:
     c2 = EI/(rho A)), and the calibrated geometry depends on EI* only through J_p*/EI*: the
     calibration is computed (and cached) for EI* = 1 and scaled, so that a study varying EI*
     solves the frequency equations once.
+
+    Raises
+    ------
+    CalibrationError
+        ``link.f_1, link.f_2: ...`` when no length and tip mass reproduce the two frequencies.
+    ParameterError
+        Naming the link's keys when the calibration is not finite (values that take it beyond
+        the range of the floats).
     """
     link, plant = params.link, params.plant
-    if not link.calibrate:
-        return _calibration(link.E, link.density, link.thickness, link.f_1, link.f_2, link.length,
-                            link.tip_mass, plant.EI, plant.J_p, False)
-    unit = _calibration(link.E, link.density, link.thickness, link.f_1, link.f_2, link.length,
-                        link.tip_mass, 1.0, plant.J_p / plant.EI, True)
-    return replace(unit, rho=unit.rho * plant.EI, tip_mass=unit.tip_mass * plant.EI)
+    try:
+        with np.errstate(all="ignore"):
+            if not link.calibrate:
+                cal = _calibration(link.E, link.density, link.thickness, link.f_1, link.f_2,
+                                   link.length, link.tip_mass, plant.EI, plant.J_p, False)
+            else:
+                unit = _calibration(link.E, link.density, link.thickness, link.f_1, link.f_2,
+                                    link.length, link.tip_mass, 1.0, plant.J_p / plant.EI, True)
+                cal = replace(unit, rho=unit.rho * plant.EI, tip_mass=unit.tip_mass * plant.EI)
+            eta = plant.J_p / (cal.rho * cal.length**3)  # the payload's inertia ratio (modes)
+    except CalibrationError as exc:
+        raise CalibrationError(f"link.f_1, link.f_2: {str(exc).removeprefix('calibrate: ')}") from None
+    except (OverflowError, ZeroDivisionError):
+        cal = None
+    if cal is None or not (all(isfinite(v) for v in (cal.mu, cal.tip_mass, eta, *cal.frequencies_hz))
+                           and 0 < cal.rho < float("inf") and 0 < cal.length < float("inf")):
+        given = (f"calibrating the link to {link.f_1:g} and {link.f_2:g} Hz" if link.calibrate
+                 else f"a link of {link.length:g} m with a tip mass of {link.tip_mass:g} V.s2/m")
+        keys = "link.f_1, link.f_2" if link.calibrate else "link.length, link.tip_mass"
+        raise ParameterError(
+            f"{keys}: must give a finite calibration (length, density, tip-mass and inertia "
+            f"ratios, frequencies); {given} does not, with EI/(rho A) = "
+            f"{link.stiffness_per_mass:g} m^4/s^2 (link.E, link.thickness, link.density), "
+            f"plant.EI = {plant.EI:g} and plant.J_p = {plant.J_p:g}")
+    return cal
 
 
 @lru_cache(maxsize=256)

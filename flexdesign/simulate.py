@@ -112,7 +112,8 @@ def _chunk_function(loop: SampledLoop, chunk: int) -> ca.Function:
         t_row = ca.MX.sym("t_k", 1, chunk)
         xs, sigs = acc(xp0, t_row)
         wrapped = ca.Function(f"chunk{chunk}", [xp0, t_row], [xs[:, -1], sigs])
-        _compiled[key] = compile_function(wrapped)
+        _compiled[key] = compile_function(wrapped, what=f"the simulation loop of {loop.law.name}, "
+                                                        f"N = {len(loop.plant.shapes.lam)}")
     return _compiled[key]
 
 

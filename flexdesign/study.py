@@ -2,7 +2,8 @@
 
 What a study needs around :func:`flexdesign.batch.run_batch`, once:
 
-- :class:`Progress`: the one progress display (a tqdm bar on stderr when it is a terminal);
+- :class:`Progress`: the one progress display (a tqdm bar on a terminal, plain lines in a log;
+  defined in :mod:`flexdesign.progress`, with :func:`fraction_progress`, and re-exported here);
 - :func:`fingerprint`: the one digest of a study's inputs (what resume compares);
 - :func:`chunk_size`: the one rule for splitting runs into tasks (2-4 chunks per worker);
 - :class:`StudyFolder`: the one study folder -- ``study.json`` (which study, the inputs it was
@@ -17,13 +18,13 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import sys
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from .errors import ParameterError
 from .files import write_atomic, write_json
+from .progress import Progress, fraction_progress
 
 __all__ = [
     "INPUTS_FILE",
@@ -45,71 +46,6 @@ CHUNKS_PER_WORKER = 4
 #: Most runs per chunk (a chunk is also the unit of resume: a killed study loses at most one
 #: unfinished chunk per worker).
 MAX_CHUNK_SIZE = 20
-
-
-class Progress:
-    """Progress on stderr: a tqdm bar when stderr is a terminal (or ``enabled=True``), else
-    nothing.
-
-    Parameters
-    ----------
-    total : float
-        Amount of work (runs, gain sets, or 1.0 for a fraction).
-    unit : str
-        What is counted.
-    initial : float
-        Work already done (a resumed study).
-    enabled : bool, optional
-        Force the bar on or off (default: when stderr is a terminal).
-    label : str, optional
-        Text before the bar.
-    """
-
-    def __init__(self, total: float, *, unit: str, initial: float = 0, enabled: bool | None = None,
-                 label: str | None = None) -> None:
-        self._bar = None
-        if sys.stderr.isatty() if enabled is None else enabled:
-            from tqdm import tqdm
-
-            self._bar = tqdm(total=total, initial=initial, unit=unit, desc=label, file=sys.stderr,
-                             smoothing=0.1, leave=True)
-
-    def update(self, amount: float, note: str | None = None) -> None:
-        """Add ``amount`` of work done; ``note`` replaces the text after the bar."""
-        if self._bar is not None:
-            if note is not None:
-                self._bar.set_postfix_str(note, refresh=False)
-            self._bar.update(amount)
-
-    def close(self) -> None:
-        """End the bar (its last state stays on the terminal)."""
-        if self._bar is not None:
-            self._bar.close()
-            self._bar = None
-
-    def __enter__(self) -> Progress:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-def fraction_progress(enabled: bool | None = None) -> Callable[[str, float], None]:
-    """A ``progress(label, fraction)`` callback (e.g. for :func:`flexdesign.experiment.
-    run_experiment`): one :class:`Progress` bar per label, from 0 to 1."""
-    bars: dict[str, tuple[Progress, list[float]]] = {}
-
-    def progress(label: str, fraction: float) -> None:
-        if label not in bars:
-            bars[label] = (Progress(1.0, unit="run", enabled=enabled, label=label), [0.0])
-        bar, done = bars[label]
-        fraction = min(max(float(fraction), 0.0), 1.0)
-        bar.update(fraction - done[0])
-        done[0] = fraction
-        if fraction >= 1.0:
-            bar.close()
-
-    return progress
 
 
 def fingerprint(doc: Any) -> str:

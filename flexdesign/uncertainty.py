@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import difflib
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,7 +51,7 @@ import numpy as np
 from scipy.special import ndtr, ndtri
 
 from .errors import CalibrationError, ParameterError
-from .params import RENAMED_KEYS, FieldInfo, ParameterSet, key_info, key_value
+from .params import RENAMED_KEYS, FieldInfo, ParameterSet, key_info, key_value, read_toml
 
 __all__ = [
     "DISTRIBUTIONS",
@@ -453,12 +452,4 @@ def parse_uncertainty(data: Mapping[str, Any], base: ParameterSet, *,
 def load_uncertainty(path: str | Path, base: ParameterSet) -> UncertaintySpec:
     """Read and validate an uncertainty spec file (see :func:`parse_uncertainty`)."""
     path = Path(path)
-    try:
-        text = path.read_text("utf-8")
-    except OSError as exc:
-        raise ParameterError(f"uncertainty: cannot read {path} ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{path}: not valid TOML ({exc})") from None
-    return parse_uncertainty(data, base, source=str(path))
+    return parse_uncertainty(read_toml(path, what="uncertainty"), base, source=str(path))

@@ -61,8 +61,12 @@ def _check_archive(archive: zipfile.ZipFile) -> list[zipfile.ZipInfo]:
 
 def _open(path: Path) -> zipfile.ZipFile:
     path = Path(path)
-    if not path.is_file():
+    if path.is_dir():
+        raise FmuInputError(f"{str(path)!r} is a directory, not an FMU file (a .fmu zip archive)")
+    if not path.exists():
         raise FmuInputError(f"FMU file {str(path)!r} does not exist")
+    if not path.is_file():
+        raise FmuInputError(f"{str(path)!r} is not a regular file (an FMU is a .fmu zip file)")
     try:
         return zipfile.ZipFile(path)
     except zipfile.BadZipFile as exc:

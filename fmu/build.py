@@ -8,6 +8,9 @@ binaries of the other platforms (:mod:`flexdesign.fmu.platforms`: mingw-w64, the
 cross compiler, ``zig cc`` for macOS).  Binaries are cached by the hash of their sources, flags,
 platform and compiler in ``flexdesign.compile.cache_dir() / "fmu"``: the Model Exchange and
 Co-Simulation FMUs of one model and FMI version share one compilation.
+
+A compilation, the packing and the validation are :func:`flexdesign.progress.step` s (a line
+each when the command line reports; a cached binary is a :func:`~flexdesign.progress.note`).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import hashlib
 import os
 import subprocess
 import tempfile
+import time
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -23,6 +27,7 @@ from pathlib import Path
 from flexdesign import compile as _compile
 from flexdesign.files import atomic_path
 from flexdesign.fmu.errors import FmuExportError, FmuValidationError
+from flexdesign.progress import format_seconds, note, step
 
 __all__ = [
     "COMPILER_FLAGS",
@@ -138,9 +143,14 @@ def compile_binary(sources: Mapping[str, bytes], *, layer: str, identifier: str,
     suffix = PLATFORMS[target].suffix
     lib = folder / f"{identifier}_{digest.hexdigest()[:24]}{suffix}"
     if lib.exists():
+        note(f"binary for {target}: cached (same sources, flags and compiler)")
         return lib
     folder.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+    size = sum(len(data) for data in sources.values())
+    native = target == host_platform()
+    about = format_seconds(_compile.estimate_seconds(size), rough=True) + "; " if native else ""
+    with (step(f"compiling the binary for {target}", f"{about}cached in {folder}"),
+          tempfile.TemporaryDirectory(dir=folder) as tmp):
         src = Path(tmp) / "sources"
         src.mkdir()
         for name, data in sources.items():
@@ -152,10 +162,13 @@ def compile_binary(sources: Mapping[str, bytes], *, layer: str, identifier: str,
         # the tool cache, which outlives CI's fresh FLEXDESIGN_CACHE
         env = dict(os.environ, ZIG_GLOBAL_CACHE_DIR=str(tool_cache() / "zig"),
                    ZIG_LOCAL_CACHE_DIR=str(tool_cache() / "zig"))
+        start = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
         if proc.returncode != 0:
             raise FmuExportError(f"{identifier}: C compilation for {target} failed: "
                                  f"{proc.stderr.strip()[:2000]}")
+        if native:
+            _compile.record_rate(size, time.perf_counter() - start)
         os.replace(out, lib)  # atomic: a concurrent export sees the whole library or none
     return lib
 
@@ -173,10 +186,12 @@ def pack_fmu(path: Path, members: Mapping[str, bytes]) -> Path:
 
     path = Path(path)
     with atomic_path(path) as tmp:
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
+        with (step(f"packing {path.name}", f"{len(members)} files"),
+              zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive):
             for name, data in members.items():
                 archive.writestr(name, data)
-        problems = fmpy.validation.validate_fmu(str(tmp))
+        with step("validating the model description (FMPy)"):
+            problems = fmpy.validation.validate_fmu(str(tmp))
         if problems:
             raise FmuValidationError(f"{path.name}: {len(problems)} validation problem(s)",
                                      problems=problems)

@@ -16,6 +16,10 @@ Pipeline (:func:`export_model`):
 set and writes the FMI project's compatibility files (``_ref.csv``, ``_in.csv``, ``_ref.opt``)
 next to the FMU.  :func:`export_fmu` exports any continuous-time
 :class:`~flexdesign.system.SymbolicSystem`.
+
+Each stage is a :func:`flexdesign.progress.step` (building the model, simulating the reference,
+generating C, compiling per platform, packing, validating): a line each, with its time, when the
+command line reports; quiet from Python.
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ from flexdesign.fmu.model import (
 )
 from flexdesign.fmu.platforms import resolve as resolve_platforms
 from flexdesign.fmu.reference import Reference, excitation, sampled_reference, system_reference, thin
+from flexdesign.progress import step
 from flexdesign.system import SymbolicSystem
 
 __all__ = [
@@ -200,16 +205,17 @@ def export_model(model: FmuModel, path: Path, *, variant: Variant, stop_time: fl
         raise FmuInputError(f"stop_time: {stop_time!r} must be finite and > 0")
     layer = generate.layer_source(variant.fmi_version)
     targets = resolve_platforms(platforms)
-    casadi_c = generate.casadi_source(model)
-    token = generate.instantiation_token(generate.model_header(model, ""), casadi_c,
-                                         variant.fmi_version)
-    sources = static_sources(layer) | {
-        "fd_model.h": generate.model_header(model, token).encode(),
-        "fd_casadi.c": casadi_c.encode()}
-    md = generate.model_description(
-        model, fmi_version=variant.fmi_version, interface=variant.interface, token=token,
-        stop_time=stop_time, source_file=layer, description=description,
-        generation_tool=f"flexdesign fmu (CasADi {ca.__version__} code generation)")
+    with step("generating C and the model description"):
+        casadi_c = generate.casadi_source(model)
+        token = generate.instantiation_token(generate.model_header(model, ""), casadi_c,
+                                             variant.fmi_version)
+        sources = static_sources(layer) | {
+            "fd_model.h": generate.model_header(model, token).encode(),
+            "fd_casadi.c": casadi_c.encode()}
+        md = generate.model_description(
+            model, fmi_version=variant.fmi_version, interface=variant.interface, token=token,
+            stop_time=stop_time, source_file=layer, description=description,
+            generation_tool=f"flexdesign fmu (CasADi {ca.__version__} code generation)")
     members = {"modelDescription.xml": md}
     for target in targets:
         binary = compile_binary(sources, layer=layer, identifier=model.identifier,
@@ -314,15 +320,19 @@ def export_kind(kind: str, params: Any, out: Path, *, fmi_version: int = FMI_VER
     """
     variant = Variant(fmi_version, interface, timing)
     resolve_platforms(platforms)  # refuse a missing toolchain before the reference run
-    model, source = kind_model(kind, params, timing=timing)
-    reference = kind_reference(kind, model, source, interface=interface,
-                               duration=reference_duration)
-    shipped = thin(reference, REFERENCE_INTERVAL)
-    path = export_model(model, Path(out), variant=variant, stop_time=reference_duration,
-                        reference=shipped, platforms=platforms,
-                        description=f"{model.description}; {variant}. {_timing_note(model)}")
-    if with_compatibility_files:
-        compatibility_files(path, model, shipped, variant=variant)
+    with step(f"exporting the {kind} FMU", str(variant) if kind != "plant"   # no timing
+              else str(variant).rsplit(", ", 1)[0]):
+        with step("building the model and its state nominals"):
+            model, source = kind_model(kind, params, timing=timing)
+        with step("simulating the reference output", f"{reference_duration:g} s"):
+            reference = kind_reference(kind, model, source, interface=interface,
+                                       duration=reference_duration)
+        shipped = thin(reference, REFERENCE_INTERVAL)
+        path = export_model(model, Path(out), variant=variant, stop_time=reference_duration,
+                            reference=shipped, platforms=platforms,
+                            description=f"{model.description}; {variant}. {_timing_note(model)}")
+        if with_compatibility_files:
+            compatibility_files(path, model, shipped, variant=variant)
     return path
 
 

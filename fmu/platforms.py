@@ -115,12 +115,14 @@ def compiler_command(name: str) -> list[str]:
 
 def resolve(spec: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
     """The platforms of ``--platforms``: ``native``, ``all`` or a comma-separated list (names
-    of :data:`PLATFORMS`; ``native`` may appear in it), each checked for its compiler.
+    of :data:`PLATFORMS`; ``native`` may appear in it), each checked for its compiler.  This
+    machine's platform is always among them: its binary is what ``validate-fmu`` (and the
+    export's own checks) run here.
 
     Returns
     -------
     tuple of str
-        Platform names, host platform first when present, without duplicates.
+        Platform names, the host platform first, without duplicates.
 
     Raises
     ------
@@ -134,7 +136,8 @@ def resolve(spec: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
     if not names or any(not n for n in names):
         raise FmuInputError(f"--platforms: {spec!r} must be native, all or a comma-separated "
                             f"list of {', '.join(PLATFORMS)}")
-    out: list[str] = []
+    host = host_platform()
+    out: list[str] = [host] if host in PLATFORMS else []
     for n in names:
         expanded = list(PLATFORMS) if n == "all" else [host_platform() if n == "native" else n]
         for e in expanded:
@@ -142,7 +145,6 @@ def resolve(spec: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
                 out.append(e)
     for n in out:
         compiler_command(n)
-    host = host_platform()
     return tuple(sorted(out, key=lambda n: (n != host, list(PLATFORMS).index(n)
                                             if n in PLATFORMS else 0)))
 

@@ -35,6 +35,7 @@ from flexdesign.fmu.archive import read_member, safe_extract
 from flexdesign.fmu.cosim import PLANT_CONTROLLER, Connection, CosimResult, run_cs_master
 from flexdesign.fmu.errors import FmuInputError, FmuValidationError
 from flexdesign.fmu.generate import si_base_units
+from flexdesign.progress import step
 
 __all__ = ["SSD_MEMBER", "SSV_MEMBER", "SspSystem", "export_ssp", "read_ssp",
            "simulate_ssp_file"]
@@ -156,19 +157,22 @@ def export_ssp(params: Any, out: Path, *, fmi_version: int = FMI_VERSION,
     members: dict[str, bytes] = {}
     models = {}
     with tempfile.TemporaryDirectory(prefix="flexdesign_ssp_") as tmp:
-        for name in ("plant", "controller"):
+        for name in ("plant", "controller"):  # each export reports its own steps
             path = export_kind(name, params, Path(tmp) / f"{name}.fmu", fmi_version=fmi_version,
                                interface="cs", reference_duration=stop_time,
                                with_compatibility_files=False)
             members[f"resources/{name}.fmu"] = path.read_bytes()
-            models[name] = kind_model(name, params)[0]
-    members[SSD_MEMBER] = _ssd(models, PLANT_CONTROLLER, stop_time)
-    members[SSV_MEMBER] = _ssv(models)
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
-        for name, data in members.items():
-            archive.writestr(name, data)
-    with tempfile.TemporaryDirectory(prefix="flexdesign_ssp_check_") as tmp:
+            with step(f"building the {name}'s model again", "its tables for the SSD and SSV"):
+                models[name] = kind_model(name, params)[0]
+    with step(f"packing {out.name}", "system structure, connections, parameter set"):
+        members[SSD_MEMBER] = _ssd(models, PLANT_CONTROLLER, stop_time)
+        members[SSV_MEMBER] = _ssv(models)
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
+            for name, data in members.items():
+                archive.writestr(name, data)
+    with (step("validating the SSD and SSV (FMPy, SSP 1.0 schema)"),
+          tempfile.TemporaryDirectory(prefix="flexdesign_ssp_check_") as tmp):
         candidate = Path(tmp) / out.name
         candidate.write_bytes(buffer.getvalue())
         problems = _validate(candidate)

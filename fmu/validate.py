@@ -149,10 +149,25 @@ def validate_fmu_file(path: Path) -> list[str]:
     return list(fmpy.validation.validate_fmu(str(path)))
 
 
+def _model_description(path: Path) -> ET.Element:
+    """The root of an FMU's ``modelDescription.xml``.
+
+    Raises
+    ------
+    FmuInputError
+        When the file is no FMU (:func:`~flexdesign.fmu.archive.read_member`) or its model
+        description is not well-formed XML (cut short, not XML).
+    """
+    try:
+        return ET.fromstring(read_member(Path(path), "modelDescription.xml"))
+    except ET.ParseError as exc:
+        raise FmuInputError(f"{path}: its modelDescription.xml is not well-formed XML ({exc}); "
+                            f"the FMU is damaged: export it again") from None
+
+
 def model_name_of(path: Path) -> str:
     """``modelName`` attribute of an FMU's model description."""
-    root = ET.fromstring(read_member(Path(path), "modelDescription.xml"))
-    return root.get("modelName", "")
+    return _model_description(path).get("modelName", "")
 
 
 def fmu_metadata(path: Path) -> dict[str, Any]:
@@ -449,7 +464,7 @@ def read_shipped_reference(path: Path) -> Reference:
         raise FmuInputError(f"{path}: unreadable shipped reference ({exc})") from None
     if data.shape[1] != len(names) or names[0] != "time" or data.shape[0] < 2:
         raise FmuInputError(f"{path}: malformed shipped reference")
-    root = ET.fromstring(read_member(Path(path), "modelDescription.xml"))
+    root = _model_description(path)
     inputs = {v.get("name") for v in root.iter() if v.get("causality") == "input"}
     columns = {n: data[:, i] for i, n in enumerate(names) if i > 0}
     return Reference(data[:, 0], {n: float(columns.pop(n)[0]) for n in names if n in inputs},
@@ -570,7 +585,9 @@ def validate_against_simulation(fmu_path: Path, params: Any, *, duration: float 
     Raises
     ------
     FmuInputError
-        If the file is missing, not an FMU, or not one exported by this package.
+        If the file is missing, a directory, not an FMU (or its model description is not
+        well-formed XML), not one exported by this package, or exported from another structure
+        than ``params`` (naming the keys that differ and both values).
     """
     from flexdesign import closedloop
     from flexdesign.fmu.export import KINDS, kind_model
@@ -582,18 +599,21 @@ def validate_against_simulation(fmu_path: Path, params: Any, *, duration: float 
     problems = validate_fmu_file(fmu_path)
     if problems and not fmu_path.is_file():
         raise FmuInputError(problems[0])
+    name = model_name_of(fmu_path)  # first: a damaged model description is said as such
     meta = fmu_metadata(fmu_path)
-    name = model_name_of(fmu_path)
     if meta.get("kind") not in KINDS:
         raise FmuInputError(f"{fmu_path}: model {name!r} is not one of the project's FMU kinds "
                             f"({', '.join(KINDS)})")
+    if meta.get("timing") == "sampled" or meta["kind"] == "plant":  # the key of its sampled loop
+        differ = closedloop.structure_difference(meta.get("structure_key", []),
+                                                 closedloop.structure_key(params),
+                                                 names=("in the FMU", "in the configuration"))
+        if differ:
+            raise FmuInputError(f"{fmu_path}: the FMU was exported from another structure than "
+                                f"the configuration's ({'; '.join(differ)}): export it from this "
+                                f"configuration, or validate it with the one it was exported from")
     model, source = kind_model(meta["kind"], params, timing=meta["timing"])
     notes: list[str] = []
-    if isinstance(source, closedloop.SampledLoop):
-        if json.loads(json.dumps(list(source.key))) != meta.get("structure_key", []):
-            problems.append(f"the FMU was exported from another structure than the "
-                            f"configuration's ({meta.get('structure_key')} vs "
-                            f"{list(source.key)}): export it from this configuration")
     if problems:
         return ComparisonReport(fmu_path, name, _variant_text(meta), duration, tuple(problems))
     inputs = excitation(meta["kind"], model)

@@ -247,7 +247,7 @@ def test_bad_spec_exits_2_naming_the_key(change, message, tmp_path, capsys):
 
 def test_command_line_options_are_checked(tmp_path, capsys):
     assert main(["tune", "--budget", "0"]) == 2
-    assert "--budget: must be an integer >= 1, got 0" in capsys.readouterr().err
+    assert "--budget: must be an integer >= 2 (one CMA-ES generation" in capsys.readouterr().err
     assert main(["tune", "--resume", str(tmp_path)]) == 2
     assert "holds no tune study (study.json missing" in capsys.readouterr().err
     with pytest.raises(TuneSpecError, match="budget: must be >= the spec's population"):

@@ -112,3 +112,22 @@ def test_derivation_does_not_import_flexdesign():
     proc = subprocess.run([sys.executable, "-c", code], cwd=report.__file__.rsplit("/", 2)[0],
                           capture_output=True, text=True, check=True)
     assert proc.stdout.strip() == "[]"
+
+
+@pytest.mark.slow
+def test_the_readme_says_what_verify_says(results):
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## Corrections to the paper", 1)[1].split("\n## ", 1)[0]
+    count = {s: sum(r.status == s for r in results) for s in STATUSES}
+    stated = (f"checks {len(results)} steps of the derivation and the proof: **{count['holds']} "
+              f"hold**, **{count['holds-with-correction']} hold with\ncorrection**")
+    assert stated in section
+    assert f"**{count['fails']} fail**" in section
+    for r in results:  # every failing check is named and explained there
+        assert r.status != "fails" or f"`{r.id}`" in section, r.id
+    # the corrections: the two that change the model or the law, and the other five by equation
+    fixed = [r for r in results if r.status == "holds-with-correction"]
+    words = ("no", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine")
+    assert section.count("\n- ") == 2 and f"The other {words[len(fixed) - 2]}:" in section

@@ -1,6 +1,7 @@
 """What a new user hit on the command line (issue 18), each fixed: output paths checked before any
 work, errors naming the option typed, the --resume line on Ctrl-C, nothing left behind by a failed
-connection, verify's summary and exit status, one wording per option, --out under results/."""
+connection, verify's summary and exit status, one wording per option, --out under results/
+(each command its own results/<command>, issue 24)."""
 
 from __future__ import annotations
 
@@ -88,13 +89,14 @@ def test_study_options_are_checked_naming_the_options(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["spec.toml"]  # nothing written
 
 
-def test_a_failed_scheduler_connection_leaves_nothing_behind(tmp_path, capsys):
+def test_a_failed_scheduler_connection_leaves_nothing_behind(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(flexdesign.batch, "SCHEDULER_TIMEOUT_S", 1.0)  # not 10 s of waiting
     spec = tmp_path / "spec.toml"
     spec.write_text(SPEC)
     out = tmp_path / "study"
     assert main(["robustness", "--uncertainty", str(spec), "--scheduler", "tcp://127.0.0.1:9",
                  "--out", str(out)]) == 2
-    assert "--scheduler: cannot connect to tcp://127.0.0.1:9" in capsys.readouterr().err
+    assert "--scheduler: no Dask scheduler answered at tcp://127.0.0.1:9" in capsys.readouterr().err
     assert not out.exists()   # no study.json that --resume would then take for a study
 
 
@@ -129,12 +131,12 @@ def test_verify_reports_counts_and_fails_only_with_strict(tmp_path, capsys, monk
     results = (CheckResult("a", (1,), "holds", "x", "x", None, ""),
                CheckResult("b", (2,), "holds-with-correction", "x", "y", "z", ""),
                CheckResult("c", (3,), "fails", "x", "y", "z", ""))
-    monkeypatch.setattr(report, "run_checks", lambda: results)
+    monkeypatch.setattr(report, "run_checks", lambda **_: results)
     assert main(["verify", "--out", str(tmp_path)]) == 0          # findings on the paper
     assert "3 checks: 1 hold, 1 hold with correction, 1 fail" in capsys.readouterr().out
     assert main(["verify", "--out", str(tmp_path), "--strict"]) == 1
     assert "FAILED (--strict): 1 check(s) fail: c" in capsys.readouterr().out
-    monkeypatch.setattr(report, "run_checks", lambda: results[:2])
+    monkeypatch.setattr(report, "run_checks", lambda **_: results[:2])
     assert main(["verify", "--out", str(tmp_path), "--strict"]) == 0
 
 
@@ -145,6 +147,10 @@ def _parsers():
 
 
 def test_every_option_has_help_and_one_wording_everywhere():
+    """An option with one help text (not one per command, issue 24) reads the same everywhere,
+    up to the command's name and --out's and --duration's subject and default."""
+    from flexdesign.options import OPTIONS
+
     helps: dict[str, set[str]] = {}
     for name, p in _parsers().items():
         assert "example:\n  flexdesign" in p.epilog, name
@@ -153,14 +159,16 @@ def test_every_option_has_help_and_one_wording_everywhere():
                 continue
             assert action.help and len(action.help) > 10, (name, action.dest)
             assert action.default in (None, False), (name, action.dest)   # the library decides
+            if not isinstance(OPTIONS[action.dest]["help"], str):
+                continue  # a text per command (tests/flexdesign/test_cli_folders_help.py)
             flag = action.option_strings[0] if action.option_strings else action.dest
             # --out and --duration name their subject and default; the rest is word for word
             text = re.sub(r"^output (folder|file) \(default \S+\)$", "output X (default Y)",
                           re.sub(r"^simulated time of .*, s \(", "simulated time of X, s (",
-                                 action.help))
+                                 action.help)).replace(f" {name} ", " CMD ")
             helps.setdefault(flag, set()).add(text)
     assert {flag for flag, texts in helps.items() if len(texts) > 1} == set()
-    assert {"--config", "--duration", "--seed", "--out", "--min-phase-margin"} <= set(helps)
+    assert {"--config", "--duration", "--out", "--resume", "--workers"} <= set(helps)
 
 
 def test_every_out_defaults_under_results():
@@ -169,7 +177,8 @@ def test_every_out_defaults_under_results():
         for action in p._actions:
             if action.dest == "out":
                 defaults[name] = re.search(r"\(default (\S+)\)", action.help).group(1)
-    assert defaults == {"reproduce": "results", "verify": "results", "analyze": "results",
-                        "robustness": "results/robustness", "tune": "results/tune",
-                        "export-fmu": "results/KIND.fmu", "export-ssp": "results/closed-loop.ssp",
-                        "run": "results/run", "compare": "results/compare"}
+    assert defaults == {"reproduce": "results/reproduce", "verify": "results/verify",
+                        "analyze": "results/analyze", "robustness": "results/robustness",
+                        "tune": "results/tune", "export-fmu": "results/export-fmu/KIND.fmu",
+                        "export-ssp": "results/export-ssp/closed-loop.ssp", "run": "results/run",
+                        "compare": "results/compare"}

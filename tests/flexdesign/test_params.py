@@ -51,7 +51,7 @@ def test_user_toml_overrides_a_subset(tmp_path):
         ("[controller.Gamma]\nEI = -1\n", r"controller\.Gamma\.EI: must be >= 0"),
         ("[plant]\nF_C = nan\n", r"plant\.F_C: must not be NaN"),
         ("[controller]\nkk = 1\n", r"controller\.kk: unknown key \(did you mean 'k'\?\)"),
-        ("[plannt]\nEI = 1\n", r"plannt: unknown key \(did you mean 'plant'\?\)"),
+        ("[plannt]\nEI = 1\n", r"\[plannt\]: unknown section \(did you mean \[plant\]\?\)"),
         ("[controller]\nk = \"five\"\n", r"controller\.k: expected a number, got str"),
         ("[controller]\nk = true\n", r"controller\.k: expected a number, got bool"),
         ("[sensors]\nencoder_ppr = 400.5\n", r"sensors\.encoder_ppr: must be an integer >= 1"),

@@ -69,8 +69,8 @@ def test_validate_fmu_exit_codes(export, tmp_path, capsys):
     assert "PASSED" in capsys.readouterr().out
     config = tmp_path / "ideal.toml"
     config.write_text("[sensors]\nideal = true\n")
-    assert main(["validate-fmu", str(fmu), "--duration", "1", "--config", str(config)]) == 1
-    assert "another structure" in capsys.readouterr().out
+    assert main(["validate-fmu", str(fmu), "--duration", "1", "--config", str(config)]) == 2
+    assert "sensors.ideal: false in the FMU, true in the configuration" in capsys.readouterr().err
     assert main(["validate-fmu", str(tmp_path / "missing.fmu")]) == 2
     assert "missing.fmu' does not exist" in capsys.readouterr().err
 

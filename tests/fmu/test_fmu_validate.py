@@ -69,11 +69,11 @@ def test_continuous_timing_passes(export, params):
 
 
 @pytest.mark.slow
-def test_configuration_with_another_structure_is_a_problem(export, params):
-    report = validate_against_simulation(export("closed-loop", 2, "cs"),
-                                         params.with_overrides(IDEAL), duration=1.0)
-    assert not report.passed
-    assert "another structure" in report.problems[0]
+def test_configuration_with_another_structure_is_bad_input(export, params):
+    with pytest.raises(ParameterError, match=r"another structure .*sensors\.ideal: false in the "
+                                             r"FMU, true in the configuration"):
+        validate_against_simulation(export("closed-loop", 2, "cs"), params.with_overrides(IDEAL),
+                                    duration=1.0)
 
 
 @pytest.mark.slow
