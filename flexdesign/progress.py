@@ -4,15 +4,16 @@ The one mechanism of the package (no silent minutes):
 
 - :class:`Progress`: an amount of work (runs, gain sets, checks, the fraction of a run).  On a
   terminal a tqdm bar; elsewhere (a pipe, a CI log) a plain line every :data:`LINE_EVERY` of the
-  work, at most one per :data:`LINE_INTERVAL_S` but always the last, so that logs show progress
-  without a bar's control characters.
+  work, at most one per :data:`LINE_INTERVAL_S`, and the last one unless all of it took less than
+  that (work done in a blink prints nothing), so that logs show progress without a bar's control
+  characters.
 - :func:`step`: a named step (a compilation, code generation, a reference run, a validation):
   ``label (detail) ...`` when it starts and ``label: 1.2 s`` when it ends (on a terminal the time
   completes the first line).
 - :func:`note`: one line (a step that was not needed: ``binary for x86_64-linux: cached``).
 - :func:`reporting`: turns the above on for a block -- the command line does, for each command --
-  and on leaving it, when anything was reported, prints the command's wall time and what it
-  covers (from :func:`process_start` when the command is the process).
+  and on leaving it prints the command's wall time and what it covers (from :func:`process_start`
+  when the command is the process).
 
 Library functions call these and stay quiet unless reporting is on, or a ``progress=`` argument
 asks for a bar (:class:`Progress` with ``enabled=True``), so that a script or a notebook sees
@@ -49,8 +50,8 @@ __all__ = [
 
 #: Off a terminal, :class:`Progress` prints a line each time this fraction of the work is done.
 LINE_EVERY = 0.25
-#: ... but not sooner than this after its previous line, s (the last line is always printed), so
-#: that work done in a blink gives one line, not four.
+#: ... but not sooner than this after its previous line, s; work done within it prints no line at
+#: all (a 30 s simulation of the compiled loop takes 20 ms), longer work always its last.
 LINE_INTERVAL_S = 1.0
 
 
@@ -96,7 +97,6 @@ class _State:
     depth: int = 0            # steps open (indentation)
     open: object = None       # the step whose first line awaits its time (terminal)
     bars: int = 0             # tqdm bars on the screen
-    reported: bool = False    # something was printed since reporting() began
 
 
 _STATE = _State()
@@ -123,7 +123,6 @@ def _close_open() -> None:
 
 def _emit(text: str, end: str = "\n") -> None:
     """Write ``text`` on stderr (after a step's open line; above any bar)."""
-    _STATE.reported = True
     if _STATE.bars:
         from tqdm import tqdm
 
@@ -202,18 +201,18 @@ def reporting(name: str = "", *, whole_process: bool = False) -> Iterator[None]:
     Parameters
     ----------
     name : str
-        The command (``flexdesign verify``): when anything was reported, leaving the block
-        without an error prints ``<name>: done in <time> (...)`` saying what the time covers.
+        The command (``flexdesign verify``): leaving the block without an error prints
+        ``<name>: done in <time> (...)`` saying what the time covers.
     whole_process : bool
         Count the time from the start of the process (:func:`process_start`: interpreter start-up
         and imports included) -- for a command that is the process; else from entering the block.
     """
     saved = _State(**vars(_STATE))
     start = process_start() if whole_process else time.perf_counter()
-    _STATE.on, _STATE.depth, _STATE.open, _STATE.reported = True, 0, None, False
+    _STATE.on, _STATE.depth, _STATE.open = True, 0, None
     try:
         yield
-        if name and _STATE.reported:
+        if name:
             sys.stdout.flush()  # what the command printed comes first in a shared log
             covers = ("the whole command: interpreter start-up, imports, work and files"
                       if whole_process else "from the call of the command")
@@ -229,8 +228,8 @@ class Progress:
     On a terminal a tqdm bar (default: whenever stderr is one, as before reporting existed); off a
     terminal, when ``enabled`` or :func:`reporting` is on, a line such as ``runs: 50 % (10/20
     runs), 3.1 s; <note>`` each time :data:`LINE_EVERY` of the work is done (a mark passed within
-    :data:`LINE_INTERVAL_S` of the previous line is reported by a later update; the end always
-    is); nothing otherwise.
+    :data:`LINE_INTERVAL_S` of the previous line is reported by a later update; the end is, unless
+    the whole work took less than that); nothing otherwise.
 
     Parameters
     ----------
@@ -262,7 +261,6 @@ class Progress:
             self._bar = tqdm(total=total, initial=initial, unit=unit, desc=label, file=sys.stderr,
                              smoothing=0.1, leave=True)
             _STATE.bars += 1
-            _STATE.reported = True
         elif enabled or _STATE.on:
             self._lines = True
             self._start = self._last = time.perf_counter()
@@ -275,6 +273,10 @@ class Progress:
         if step <= 0:
             return 0.0
         return (int(done / step + 1e-9) + 1) * step
+
+    def _worth_a_line(self) -> bool:
+        """A line is worth printing once the work has taken LINE_INTERVAL_S or one was printed."""
+        return self._last > self._start or time.perf_counter() - self._start >= LINE_INTERVAL_S
 
     def _line(self) -> None:
         pct = 100.0 * self.done / self.total if self.total > 0 else 100.0
@@ -299,7 +301,7 @@ class Progress:
         # a mark passed within LINE_INTERVAL_S of the last line waits for a later update
         due = self.done >= self.total - 1e-12 or (
             self.done >= self._mark - 1e-12 and time.perf_counter() - self._last >= LINE_INTERVAL_S)
-        if due and self.done != self._shown:
+        if due and self.done != self._shown and self._worth_a_line():
             self._line()
             self._mark = self._next_mark(self.done)
 
@@ -311,7 +313,7 @@ class Progress:
             self._bar = None
             _STATE.bars = max(0, _STATE.bars - 1)
         elif self._lines:
-            if self.done != self._shown:
+            if self.done != self._shown and self._worth_a_line():
                 self._line()
             self._lines = False
 

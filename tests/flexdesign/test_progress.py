@@ -123,7 +123,8 @@ def test_a_compilation_is_announced_with_an_estimate_and_a_cache_hit_is_silent(
     np.testing.assert_allclose(np.array(fun([0.5, 2.0])).ravel(), [2 * np.sin(0.5), 0.25])
     with progress.reporting("flexdesign demo"):                    # the same structure again
         fc.compile_function(_tiny("fd_test_progress"), what="a tiny function")
-    assert capsys.readouterr().err == ""                           # nothing, not even "done"
+    lines = _lines(capsys.readouterr().err)                        # no compile line: the time only
+    assert len(lines) == 1 and lines[0].startswith("flexdesign demo: done in ")
 
 
 def test_the_estimate_is_the_rate_of_the_last_compilation(monkeypatch, tmp_path):
