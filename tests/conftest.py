@@ -3,6 +3,19 @@
 Strict mode (``FLEXDESIGN_STRICT=1``, set by ``.ci/run``): a test or a test module that is skipped
 and is not declared in ``tests/allowed_skips.txt`` fails the run (exit status 1), with a list of
 what was skipped and why.  Without it a skip is only reported (``-ra``), as pytest does.
+
+The quick subset stays quick (``-m "not slow"``): every test not marked ``slow`` has its time
+recorded -- the wall time of pytest's own durations (setup + call + teardown) and the CPU time of
+the process over the same phases (user + system, with the waited-for child processes: robust to a
+loaded machine, where the wall time is not).  The terminal summary gives their totals.  With
+``FLEXDESIGN_QUICK_LIMIT_S`` set (``.ci/run``: 5), a test not marked ``slow`` that used more CPU
+seconds than that fails the run (exit status 1), with the list of those tests and their times;
+tests marked ``slow`` are never limited.
+
+BLAS runs single-threaded in the tests and the processes they start, unless
+``OPENBLAS_NUM_THREADS`` is set: the suite's matrices are small, and idle OpenBLAS threads spinning
+between calls made the quick analysis tests four times slower (35 s of CPU against 8.5 s on a
+loaded two-core machine, the wall time alike) and their CPU time a function of the load.
 """
 
 from __future__ import annotations
@@ -14,6 +27,11 @@ from pathlib import Path
 
 import pytest
 from packaging.markers import Marker
+from threadpoolctl import threadpool_limits
+
+if "OPENBLAS_NUM_THREADS" not in os.environ:  # see the module docstring
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"  # the processes the tests start, BLAS loaded later
+    threadpool_limits(limits=1, user_api="blas")  # the BLAS libraries loaded already
 
 TESTS = Path(__file__).resolve().parent
 if str(TESTS) not in sys.path:
@@ -21,6 +39,12 @@ if str(TESTS) not in sys.path:
 
 ALLOWED_SKIPS = TESTS / "allowed_skips.txt"
 _SKIPPED: list[tuple[str, str]] = []
+
+#: Environment variable of the quick subset's limit: CPU seconds a test not marked ``slow`` may use.
+QUICK_LIMIT_ENV = "FLEXDESIGN_QUICK_LIMIT_S"
+#: Per session: node id of each test not marked slow -> [wall s, CPU s] over setup+call+teardown.
+_QUICK = pytest.StashKey[dict]()
+_QUICK_LIMIT = pytest.StashKey["float | None"]()
 
 
 def allowed_skips(path: Path = ALLOWED_SKIPS) -> list[str]:
@@ -68,12 +92,66 @@ def pytest_runtest_logreport(report):
         _SKIPPED.append((report.nodeid, _reason(report)))
 
 
-def pytest_sessionfinish(session, exitstatus):
-    if not _strict():
+def quick_limit(raw: str | None = None) -> float | None:
+    """CPU seconds a test not marked ``slow`` may use: ``raw`` or ``$FLEXDESIGN_QUICK_LIMIT_S``;
+    None (no limit) when unset or blank."""
+    raw = os.environ.get(QUICK_LIMIT_ENV, "") if raw is None else raw
+    if not raw.strip():
+        return None
+    try:
+        limit = float(raw)
+    except ValueError:
+        limit = float("nan")
+    if not 0 < limit < float("inf"):
+        raise pytest.UsageError(f"{QUICK_LIMIT_ENV}={raw!r}: must be a number of seconds > 0")
+    return limit
+
+
+def over_quick_limit(times: dict[str, list[float]], limit: float | None
+                     ) -> list[tuple[str, float, float]]:
+    """(node id, wall s, CPU s) of the quick tests above ``limit`` CPU seconds, most CPU first."""
+    if limit is None:
+        return []
+    return sorted(((nodeid, wall, cpu) for nodeid, (wall, cpu) in times.items() if cpu > limit),
+                  key=lambda row: -row[2])
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its waited-for children (all threads)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def pytest_configure(config):
+    config.stash[_QUICK] = {}
+    config.stash[_QUICK_LIMIT] = quick_limit()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    # setup + call + teardown of a test not marked slow (its fixtures' setup and teardown included)
+    if item.get_closest_marker("slow") is not None:
+        yield
         return
-    bad = disallowed(_SKIPPED, allowed_skips())
+    times = item.config.stash[_QUICK].setdefault(item.nodeid, [0.0, 0.0])
+    start = _cpu_seconds()
+    yield
+    times[1] += _cpu_seconds() - start
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    times = item.config.stash[_QUICK].get(item.nodeid)
+    if times is not None:
+        times[0] += outcome.get_result().duration  # pytest's own duration of the phase
+
+
+def pytest_sessionfinish(session, exitstatus):
+    bad = disallowed(_SKIPPED, allowed_skips()) if _strict() else []
     session.config._flexdesign_bad_skips = bad
-    if bad and exitstatus in (pytest.ExitCode.OK, pytest.ExitCode.NO_TESTS_COLLECTED):
+    over = over_quick_limit(session.config.stash[_QUICK], session.config.stash[_QUICK_LIMIT])
+    if (bad or over) and exitstatus in (pytest.ExitCode.OK, pytest.ExitCode.NO_TESTS_COLLECTED):
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
@@ -85,3 +163,33 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
             terminalreporter.line(f"{nodeid}: {why}")
         terminalreporter.line(f"{len(bad)} skip(s) not declared in tests/{ALLOWED_SKIPS.name}: "
                               "the run fails", red=True)
+    _quick_summary(terminalreporter, config)
+
+
+def _quick_summary(terminalreporter, config) -> None:
+    times, limit = config.stash[_QUICK], config.stash[_QUICK_LIMIT]
+    if not times:
+        return
+    over = over_quick_limit(times, limit)
+    terminalreporter.section("quick tests (not marked slow)", red=bool(over))
+    wall, cpu = (sum(row[i] for row in times.values()) for i in (0, 1))
+    terminalreporter.line(f"{len(times)} quick test(s) ran: {wall:.1f} s wall (pytest's durations, "
+                          f"setup + call + teardown), {cpu:.1f} s CPU (process and waited-for "
+                          "children)")
+    if limit is None:
+        terminalreporter.line(f"no CPU limit per test ({QUICK_LIMIT_ENV} is not set)")
+        return
+    for nodeid, w, c in over:
+        terminalreporter.line(f"{nodeid}: {c:.2f} s CPU, {w:.2f} s wall")
+    if over:
+        terminalreporter.line(f"{len(over)} test(s) not marked slow used more than {limit:g} s of "
+                              f"CPU ({QUICK_LIMIT_ENV}): the run fails; mark them "
+                              "@pytest.mark.slow or make them cheaper", red=True)
+        return
+    nodeid, (w, c) = max(times.items(), key=lambda kv: kv[1][1])
+    terminalreporter.line(f"every quick test within {limit:g} s of CPU ({QUICK_LIMIT_ENV}); "
+                          f"the most: {nodeid} ({c:.2f} s CPU, {w:.2f} s wall)")
+    waiting = sorted(((n, w) for n, (w, c) in times.items() if w > limit), key=lambda r: -r[1])
+    if waiting:  # not failed: wall time counts waiting and the machine's load, CPU time does not
+        terminalreporter.line(f"note: {len(waiting)} quick test(s) took more than {limit:g} s wall "
+                              "but not CPU: " + ", ".join(f"{n} ({w:.1f} s)" for n, w in waiting))

@@ -138,6 +138,7 @@ def test_a_law_with_nothing_to_hold_fixed_gives_the_table_it_gave(config):
     assert tables_identical(nominal.drop_columns(["design"]), own)
 
 
+@pytest.mark.slow  # two robustness studies through the command line: 3.4-5.1 s CPU
 def test_the_robustness_command_takes_the_design_basis(tmp_path, capsys):
     spec = tmp_path / "draws.toml"
     spec.write_text('runs = 2\nseed = 7\n[plant.EI]\ndistribution = "uniform"\nrelative = true\n'

@@ -15,6 +15,10 @@ from flexdesign.fmu.export import export_kind
 from flexdesign.fmu.validate import validate_against_simulation
 from flexdesign.params import load_params
 
+#: Seven FMUs exported with the drive (the module fixture) and validated against simulations:
+#: 14 s CPU for the module with a warm compile cache, 25 s with a cold one (7-8 s in two tests).
+pytestmark = pytest.mark.slow
+
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 #: A 1 ms drive lag, a 12 V limit and the paper's 1 kHz gauge filter, on gains that keep their
 #: margins with them (the paper's gains diverge with a 1 ms lag).

@@ -27,6 +27,13 @@ VARIANTS = [(kind, timing, version, interface) for kind in KINDS for timing in T
             if not (kind == "plant" and timing == "continuous")
             for version in FMI_VERSIONS for interface in INTERFACES]
 CI_CALLS = 5000
+#: The variants fuzzed in the quick subset (-m "not slow"): each kind, timing, FMI version and
+#: interface, mostly on exports the quick FMU tests make anyway.  The fuzzing takes ~0.1 s; the
+#: export of a variant ~1 s CPU (2-3 s with a cold compile cache): the others are marked slow.
+QUICK_VARIANTS = {("closed-loop", "sampled", 2, "cs"), ("closed-loop", "sampled", 2, "me"),
+                  ("closed-loop", "sampled", 3, "cs"), ("closed-loop", "sampled", 3, "me"),
+                  ("controller", "sampled", 2, "cs"), ("controller", "continuous", 3, "me"),
+                  ("plant", "sampled", 2, "cs")}
 
 
 @pytest.fixture(scope="session")
@@ -37,7 +44,15 @@ def sanitizers() -> None:
         pytest.skip(f"no C compiler with AddressSanitizer/UBSan runtimes here: {exc}")
 
 
-@pytest.mark.parametrize("kind, timing, version, interface", VARIANTS)
+def test_the_quick_variants_cover_each_kind_timing_version_and_interface():
+    assert QUICK_VARIANTS <= set(VARIANTS)
+    for axis, values in enumerate((KINDS, TIMINGS, FMI_VERSIONS, INTERFACES)):
+        assert {v[axis] for v in QUICK_VARIANTS} == set(values)
+
+
+@pytest.mark.parametrize("kind, timing, version, interface",
+                         [v if v in QUICK_VARIANTS else pytest.param(*v, marks=pytest.mark.slow)
+                          for v in VARIANTS])
 def test_fuzzed_api_every_variant(sanitizers, export, kind, timing, version, interface):
     """5 000 random calls on two interleaved instances: no sanitizer report, no crash, every
     refused call with a log message; and the run got deep enough to step or handle events."""
