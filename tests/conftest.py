@@ -1,4 +1,5 @@
-"""Suite-wide rules: the regression pins' module on the path, and no silent skips in CI.
+"""Suite-wide rules: the regression pins' module on the path, the built wheel once per session,
+and no silent skips in CI.
 
 Strict mode (``FLEXDESIGN_STRICT=1``, set by ``.ci/run``): a test or a test module that is skipped
 and is not declared in ``tests/allowed_skips.txt`` fails the run (exit status 1), with a list of
@@ -17,10 +18,28 @@ from packaging.markers import Marker
 
 TESTS = Path(__file__).resolve().parent
 if str(TESTS) not in sys.path:
-    sys.path.insert(0, str(TESTS))  # pins.py: the labelled regression pins, in one place
+    sys.path.insert(0, str(TESTS))  # pins.py (the labelled regression pins), wheelhouse.py
 
 ALLOWED_SKIPS = TESTS / "allowed_skips.txt"
 _SKIPPED: list[tuple[str, str]] = []
+
+
+@pytest.fixture(scope="session")
+def wheel(tmp_path_factory) -> Path:
+    """The wheel built from the checkout's tracked files (once per session: ``wheelhouse``)."""
+    import wheelhouse  # here, not at the top: tests/test_suite_rules.py runs this file alone
+
+    if not wheelhouse.can_build():
+        pytest.skip("needs the git checkout (the wheel is built from its tracked files)")
+    return wheelhouse.build_wheel(tmp_path_factory.mktemp("src"), tmp_path_factory.mktemp("wheel"))
+
+
+@pytest.fixture(scope="session")
+def wheel_site(wheel, tmp_path_factory) -> Path:
+    """The wheel unpacked: the installed layout, to put first on ``PYTHONPATH``."""
+    import wheelhouse
+
+    return wheelhouse.unpack(wheel, tmp_path_factory.mktemp("site"))
 
 
 def allowed_skips(path: Path = ALLOWED_SKIPS) -> list[str]:

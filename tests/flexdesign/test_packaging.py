@@ -1,40 +1,18 @@
 """The wheel: one import name (``flexdesign`` and nothing else at the top level), and every module
 and data file of the four source folders in it (found by setup.py, not listed)."""
 
-import shutil
 import subprocess
 import sys
 import zipfile
-from pathlib import Path
 
 import pytest
+from wheelhouse import ROOT, tracked
 
 pytestmark = pytest.mark.slow  # the quick subset is -m "not slow"
 
-ROOT = Path(__file__).resolve().parents[2]
-#: source folder -> where its files land in the wheel
+#: source folder -> where its files land in the wheel (the fixture ``wheel``: tests/conftest.py)
 FOLDERS = {"flexdesign": "flexdesign", "derivation": "flexdesign/derivation",
            "analysis": "flexdesign/analysis", "fmu": "flexdesign/fmu"}
-
-
-def _tracked() -> list[str]:
-    return [n for n in subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True,
-                                      check=True).stdout.decode().split("\0") if n]
-
-
-@pytest.fixture(scope="module")
-def wheel(tmp_path_factory) -> Path:
-    if shutil.which("git") is None or not (ROOT / ".git").exists():
-        pytest.skip("needs the git checkout (the wheel is built from its tracked files)")
-    src = tmp_path_factory.mktemp("src")
-    for name in _tracked():
-        if (ROOT / name).is_file():
-            (src / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(ROOT / name, src / name)
-    out = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-                    "--quiet", "-w", str(out), str(src)], check=True, capture_output=True)
-    return next(out.glob("flexdesign-*.whl"))
 
 
 def test_wheel_has_one_top_level_name_and_the_package_data(wheel):
@@ -48,7 +26,7 @@ def test_wheel_has_one_top_level_name_and_the_package_data(wheel):
 
 def test_every_tracked_file_of_the_source_folders_is_in_the_wheel(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
-    expected = {f"{FOLDERS[top]}/{rest}" for top, _, rest in (n.partition("/") for n in _tracked())
+    expected = {f"{FOLDERS[top]}/{rest}" for top, _, rest in (n.partition("/") for n in tracked())
                 if top in FOLDERS and (ROOT / top / rest).is_file()}
     assert len(expected) > 60  # the modules of all four folders, not an empty listing
     assert sorted(expected - names) == []
@@ -56,9 +34,8 @@ def test_every_tracked_file_of_the_source_folders_is_in_the_wheel(wheel):
     assert {"flexdesign/controllers/adaptive.py", "flexdesign/controllers/lqg.py"} <= names
 
 
-def test_installed_names_import_and_the_old_ones_do_not(wheel, tmp_path):
-    site = tmp_path / "site"
-    zipfile.ZipFile(wheel).extractall(site)
+def test_installed_names_import_and_the_old_ones_do_not(wheel_site, tmp_path):
+    site = wheel_site
     code = (
         "import importlib, sys\n"
         "import flexdesign.analysis.check, flexdesign.fmu.export, flexdesign.derivation.report\n"
