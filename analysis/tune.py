@@ -112,7 +112,6 @@ uninterrupted one.
 
 from __future__ import annotations
 
-import difflib
 import json
 import math
 import time
@@ -131,6 +130,7 @@ from flexdesign.defaults import DELAY_SAMPLES, DURATION_S, MAX_CHECK_MODES
 from flexdesign.design import design_summary
 from flexdesign.errors import CalibrationError, ParameterError
 from flexdesign.params import MAX_MODES, RENAMED_KEYS, ParameterSet, key_info, load_preset
+from flexdesign.schema import did_you_mean
 from flexdesign.study import Progress, StudyFolder, fingerprint
 from flexdesign.uncertainty import UncertaintySpec, nest_overrides, parse_uncertainty
 
@@ -185,11 +185,6 @@ def _fail(source: str, key: str, rule: str) -> TuneSpecError:
 
 #: The command line's options for the criteria of :meth:`TuneSpec.with_options`.
 _FLAGS = {"min_phase_margin_deg": "min_phase_margin", "min_gain_margin_db": "min_gain_margin"}
-
-
-def _hint(name: str, options: Sequence[str]) -> str:
-    close = difflib.get_close_matches(name, list(options), n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _number(source: str, key: str, value: Any, *, low: float | None = None,
@@ -494,7 +489,7 @@ def _variables(base: ParameterSet, data: Any, source: str) -> tuple[DesignVariab
         for name, opts in table.items():
             key = f"{prefix}.{name}"
             if name not in names:
-                raise _fail(source, f"variables.{key}", f"unknown key{_hint(name, names)}")
+                raise _fail(source, f"variables.{key}", f"unknown key{did_you_mean(name, names)}")
             value = keys[name]
             if isinstance(value, Mapping):
                 if not isinstance(opts, Mapping):
@@ -524,7 +519,7 @@ def _metric_table(data: Any, source: str, key: str, *, positive: bool) -> dict[s
     out = {}
     for name, value in data.items():
         if name not in METRICS:
-            raise _fail(source, f"{key}.{name}", f"unknown metric{_hint(name, METRICS)}; the "
+            raise _fail(source, f"{key}.{name}", f"unknown metric{did_you_mean(name, METRICS)}; the "
                         f"metrics are {', '.join(METRICS)}")
         out[name] = _number(source, f"{key}.{name}", value, low=0.0, strict=positive)
     return out
@@ -536,7 +531,7 @@ def _objective(data: Any, source: str) -> tuple[str, dict[str, float], dict[str,
     names = ("risk", "weights", "scales")
     extra = sorted(set(data) - set(names))
     if extra:
-        raise _fail(source, f"objective.{extra[0]}", f"unknown key{_hint(extra[0], names)}")
+        raise _fail(source, f"objective.{extra[0]}", f"unknown key{did_you_mean(extra[0], names)}")
     risk = data.get("risk", _DEFAULT["risk"])
     if risk not in ("worst", "mean"):
         raise _fail(source, "objective.risk", f"must be 'worst' or 'mean', got {risk!r}")
@@ -554,7 +549,7 @@ def _limits(data: Any, source: str) -> tuple[MetricLimit, ...]:
     for name, table in data.items():
         key = f"constraints.metrics.{name}"
         if name not in METRICS:
-            raise _fail(source, key, f"unknown metric{_hint(name, METRICS)}")
+            raise _fail(source, key, f"unknown metric{did_you_mean(name, METRICS)}")
         if not isinstance(table, Mapping) or not ({"max", "max_relative"} & set(table)):
             raise _fail(source, key, "needs max and/or max_relative")
         extra = sorted(set(table) - {"max", "max_relative", "scenarios"})
@@ -616,7 +611,7 @@ def _extremes(spec: UncertaintySpec, keys: Sequence[str], source: str) -> tuple[
         d = by_key.get(key)
         if d is None:
             raise _fail(source, "scenarios.extremes", f"{key} has no distribution in the "
-                        f"scenarios{_hint(key, list(by_key))}")
+                        f"scenarios{did_you_mean(key, list(by_key))}")
         if d.kind == "choice":
             out += [(key, v) for v in d.values if v != d.nominal]
         elif d.kind == "lognormal" and d.low == 0.0 or not (math.isfinite(d.low)
@@ -653,7 +648,7 @@ def parse_tune_spec(data: Mapping[str, Any], base: ParameterSet, *, source: str 
     """
     extra = [k for k in data if k not in _TOP]
     if extra:
-        raise _fail(source, extra[0], f"unknown key{_hint(extra[0], _TOP)}")
+        raise _fail(source, extra[0], f"unknown key{did_you_mean(extra[0], _TOP)}")
     method = data.get("method", METHOD)
     if method != METHOD:
         raise _fail(source, "method", f"must be {METHOD!r} (the only method), got {method!r}")
@@ -678,7 +673,7 @@ def parse_tune_spec(data: Mapping[str, Any], base: ParameterSet, *, source: str 
     names = ("min_phase_margin_deg", "min_gain_margin_db", "delay_samples", "max_modes", "metrics")
     extra = [k for k in cons if k not in names]
     if extra:
-        raise _fail(source, f"constraints.{extra[0]}", f"unknown key{_hint(extra[0], names)}")
+        raise _fail(source, f"constraints.{extra[0]}", f"unknown key{did_you_mean(extra[0], names)}")
     min_pm = _number(source, "constraints.min_phase_margin_deg",
                      cons.get("min_phase_margin_deg", _DEFAULT["min_phase_margin_deg"]), low=0.0)
     min_gm = _number(source, "constraints.min_gain_margin_db",

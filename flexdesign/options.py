@@ -12,7 +12,7 @@ import sys
 from collections.abc import Callable
 
 from . import defaults as D
-from .params import MAX_MODES
+from .schema import MAX_MODES
 
 __all__ = ["OPTIONS", "CHECK", "STUDY", "Parser", "add_option", "EXIT_OK", "EXIT_FAILED",
            "EXIT_BAD_INPUT", "EXIT_INTERRUPTED"]

@@ -5,14 +5,14 @@ override any subset of keys.  Everything is loaded into frozen dataclasses that 
 construction; an unknown or misspelt key, a wrong type, NaN or a broken rule raises
 :class:`~flexdesign.errors.ParameterError` naming the key (``section.key``) and the rule.
 
-Each field carries its unit, description and rule as dataclass metadata; the symbolic models
-(:mod:`flexdesign.closedloop`) and the FMU export read units, descriptions and admissible ranges from
-there, so they are written once.
+Each field carries its unit, description and rule as dataclass metadata (the vocabulary of
+:mod:`flexdesign.schema`: :class:`FieldInfo`, :func:`check_value`, :data:`MAX_MODES`, re-exported
+here); the symbolic models (:mod:`flexdesign.closedloop`) and the FMU export read units,
+descriptions and admissible ranges from there, so they are written once.
 """
 
 from __future__ import annotations
 
-import difflib
 import math
 import tomllib
 import warnings
@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ParameterError, RenamedKeyWarning
+from .schema import MAX_MODES, FieldInfo, check_value, did_you_mean, field_info
 
 __all__ = [
     "PlantParams",
@@ -45,109 +46,14 @@ __all__ = [
     "preset_names",
 ]
 
-# rules: "positive" (> 0), "nonnegative" (>= 0), "any" (finite), "ratio" (0 <= v < 1),
-#        "positive_or_inf" (> 0, inf allowed), "count" (integer >= 1), "choice", "bool", "seed"
-_RULE_TEXT = {
-    "positive": "must be > 0",
-    "nonnegative": "must be >= 0",
-    "any": "must be a finite number",
-    "ratio": "must satisfy 0 <= value < 1",
-    "positive_or_inf": "must be > 0 (inf allowed)",
-    "count": "must be an integer >= 1",
-    "seed": "must be an integer >= 0",
-    "bool": "must be true or false",
-}
-
-
-@dataclass(frozen=True)
-class FieldInfo:
-    """Unit, description and validation rule of one parameter."""
-
-    unit: str
-    doc: str
-    rule: str
-    choices: tuple[str, ...] = ()
-    max_count: int | None = None
-    optional: bool = False  # NaN (the preset's "not set") is accepted and means "derive it"
-
-    @property
-    def min(self) -> float | None:
-        """Lower bound of the admissible range (None when unbounded)."""
-        return 0.0 if self.rule in ("positive", "nonnegative", "ratio", "positive_or_inf") else None
-
-    @property
-    def min_exclusive(self) -> bool:
-        """True when the lower bound itself is not admissible."""
-        return self.rule in ("positive", "positive_or_inf")
-
-    @property
-    def max(self) -> float | None:
-        """Upper bound of the admissible range (None when unbounded)."""
-        return 1.0 if self.rule == "ratio" else None
-
 
 def _f(unit: str, doc: str, rule: str = "positive", **extra: Any) -> Any:
     return field(metadata={"info": FieldInfo(unit, doc, rule, **extra)})
 
 
-#: Largest number of assumed modes (``link.modes``) and of per-mode damping keys ``plant.zeta_i``.
-MAX_MODES = 12
-
-
 def _zeta_mode(i: int) -> Any:
     return field(default=math.nan, metadata={"info": FieldInfo(
         "1", f"damping ratio of flexible mode {i} (unset: plant.zeta)", "ratio", optional=True)})
-
-
-def field_info(cls: type, name: str) -> FieldInfo:
-    """Return the :class:`FieldInfo` of field ``name`` of parameter dataclass ``cls``."""
-    for f in fields(cls):
-        if f.name == name:
-            return f.metadata["info"]
-    raise KeyError(name)
-
-
-def check_value(section: str, name: str, info: FieldInfo, value: Any) -> Any:
-    """Validate and normalise one value; raise ParameterError naming ``section.name``."""
-    key = f"{section}.{name}"
-    rule = info.rule
-    if rule == "choice":
-        if not isinstance(value, str):
-            raise ParameterError(f"{key}: expected a string, got {type(value).__name__}")
-        if value not in info.choices:
-            raise ParameterError(f"{key}: {value!r} is not one of {', '.join(info.choices)}")
-        return value
-    if rule == "bool":
-        if not isinstance(value, bool):
-            raise ParameterError(f"{key}: {_RULE_TEXT[rule]}, got {value!r}")
-        return value
-    if rule in ("count", "seed"):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ParameterError(f"{key}: {_RULE_TEXT[rule]}, got {value!r}")
-        if value < (1 if rule == "count" else 0):
-            raise ParameterError(f"{key}: {_RULE_TEXT[rule]}, got {value}")
-        if info.max_count is not None and value > info.max_count:
-            raise ParameterError(f"{key}: must be <= {info.max_count}, got {value}")
-        return value
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterError(f"{key}: expected a number, got {type(value).__name__} {value!r}")
-    value = float(value)
-    if math.isnan(value):
-        if info.optional:
-            return value
-        raise ParameterError(f"{key}: must not be NaN")
-    if math.isinf(value) and rule != "positive_or_inf":
-        raise ParameterError(f"{key}: must be finite, got {value}")
-    ok = {
-        "positive": value > 0,
-        "positive_or_inf": value > 0,
-        "nonnegative": value >= 0,
-        "ratio": 0 <= value < 1,
-        "any": True,
-    }[rule]
-    if not ok:
-        raise ParameterError(f"{key}: {_RULE_TEXT[rule]}, got {value:g}")
-    return value
 
 
 class _Validated:
@@ -291,6 +197,8 @@ class ControllerParams:
 
     def __init__(self, law: str = "adaptive", values: Mapping[str, Any] | None = None, *,
                  base_dir: str | Path | None = None) -> None:
+        # the laws are a lower layer (no cycle): imported on use only to keep CasADi and
+        # python-control out of a plain ``import flexdesign.params`` (the CLI's start-up)
         from .controllers import law_table_values, resolve_spec
 
         if not isinstance(law, str):
@@ -507,18 +415,13 @@ def _renamed_keys(doc: Mapping[str, Any]) -> Mapping[str, Any]:
     return doc if out is None else out
 
 
-def _suggest(key: str, options: list[str]) -> str:
-    close = difflib.get_close_matches(key, options, n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
 def _merge(base: dict[str, Any], override: Mapping[str, Any], prefix: str) -> dict[str, Any]:
     """Merge ``override`` into ``base`` (deep copy), rejecting unknown keys."""
     out = dict(base)
     for key, value in override.items():
         path = f"{prefix}{key}"
         if key not in base:
-            raise ParameterError(f"{path}: unknown key{_suggest(key, list(base))}")
+            raise ParameterError(f"{path}: unknown key{did_you_mean(key, list(base))}")
         if isinstance(base[key], dict):
             if not isinstance(value, Mapping):
                 raise ParameterError(f"{path}: expected a table, got {type(value).__name__}")
@@ -592,9 +495,9 @@ def key_info(params: ParameterSet, key: str) -> FieldInfo:
         key = _warn_renamed(key)
     section, _, rest = key.partition(".")
     if section not in _SECTIONS:
-        raise ParameterError(f"{key}: unknown key{_suggest(section, list(_SECTIONS))}")
+        raise ParameterError(f"{key}: unknown key{did_you_mean(section, list(_SECTIONS))}")
     if section == "controller":
-        from .controllers import get_law
+        from .controllers import get_law  # on use, as in ControllerParams
 
         table = {p.key: p.info for p in get_law(params.controller.law).parameters
                  if not p.designed}
@@ -606,7 +509,7 @@ def key_info(params: ParameterSet, key: str) -> FieldInfo:
     if any(k.startswith(rest + ".") for k in table):
         raise ParameterError(f"{key}: is a table, not a key: name each of its keys")
     options = [f"{section}.{k}" for k in table]
-    raise ParameterError(f"{key}: unknown key{_suggest(key, options)}")
+    raise ParameterError(f"{key}: unknown key{did_you_mean(key, options)}")
 
 
 def key_value(params: ParameterSet, key: str) -> Any:
@@ -634,7 +537,7 @@ def _read_toml(text: str, source: str) -> dict[str, Any]:
 
 def _preset_dict(name: str) -> dict[str, Any]:
     if name not in preset_names():
-        raise ParameterError(f"preset: unknown preset {name!r}{_suggest(name, preset_names())}")
+        raise ParameterError(f"preset: unknown preset {name!r}{did_you_mean(name, preset_names())}")
     text = (resources.files("flexdesign") / "presets" / f"{name}.toml").read_text("utf-8")
     data = _read_toml(text, f"preset {name}")
     # optional keys (NaN: derived -- the link calibrated, a mode's damping from plant.zeta)

@@ -12,7 +12,6 @@ and :mod:`fmu` exports them with ``casadi.DaeBuilder``.  Nothing downstream re-t
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -20,6 +19,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ParameterError
+from .schema import did_you_mean
 
 __all__ = ["Variable", "SymbolicSystem", "override_vector"]
 
@@ -81,9 +81,7 @@ def override_vector(table: Sequence[Variable], overrides: Mapping[str, float] | 
     names = [v.name for v in table]
     for key, value in (overrides or {}).items():
         if key not in names:
-            close = difflib.get_close_matches(key, names, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ParameterError(f"{label}: unknown name {key!r}{hint}")
+            raise ParameterError(f"{label}: unknown name {key!r}{did_you_mean(key, names)}")
         var = table[names.index(key)]
         if var.derived:
             raise ParameterError(f"{label}.{key}: is derived from other keys of the parameter set "

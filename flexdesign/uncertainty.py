@@ -40,7 +40,6 @@ and its index, never on how the runs are split into chunks or workers.
 
 from __future__ import annotations
 
-import difflib
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -53,6 +52,7 @@ from scipy.special import ndtr, ndtri
 
 from .errors import CalibrationError, ParameterError
 from .params import RENAMED_KEYS, FieldInfo, ParameterSet, key_info, key_value
+from .schema import NUMERIC_RULES, did_you_mean
 
 __all__ = [
     "DISTRIBUTIONS",
@@ -75,7 +75,6 @@ _REQUIRED = {"uniform": ("low", "high"), "normal": ("std",), "lognormal": ("sigm
              "choice": ("values",)}
 _TOP_LEVEL = ("runs", "seed", "noise")
 _SECTIONS = ("plant", "drive", "link", "friction", "controller", "trajectory", "sensors")
-_NUMERIC_RULES = ("positive", "nonnegative", "any", "ratio", "positive_or_inf")
 _CALIBRATED = ("link.length", "link.tip_mass")
 
 
@@ -301,7 +300,7 @@ def _distribution(base: ParameterSet, key: str, table: Mapping[str, Any],
     if not isinstance(relative, bool):
         raise ParameterError(f"{key}: relative must be true or false, got {relative!r}")
     nominal = nominals.get(key, key_value(base, key))
-    numeric = info.rule in _NUMERIC_RULES
+    numeric = info.rule in NUMERIC_RULES
     if kind != "choice" and not numeric:
         raise ParameterError(f"{key}: takes {_rule_kind(info)}, so only distribution = \"choice\"")
     if relative and not (numeric and isinstance(nominal, float) and math.isfinite(nominal)
@@ -375,7 +374,7 @@ def _choice(base: ParameterSet, key: str, table: Mapping[str, Any], info: FieldI
         if any(isinstance(v, bool) or not isinstance(v, int | float) for v in values):
             raise ParameterError(f"{key}: relative choice values must be numbers")
         values = [float(v) * factor for v in values]
-    if info.rule in _NUMERIC_RULES:
+    if info.rule in NUMERIC_RULES:
         values = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in values]
     for v in values:
         _check_in_base(base, key, v, "value", nominals)
@@ -398,8 +397,7 @@ def _distribution_tables(data: Mapping[str, Any], prefix: str = ""):
             continue
         if not isinstance(value, Mapping):
             if not prefix:
-                close = difflib.get_close_matches(name, list(_TOP_LEVEL) + list(_SECTIONS), n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                hint = did_you_mean(name, list(_TOP_LEVEL) + list(_SECTIONS))
                 raise ParameterError(f"{key}: unknown key{hint}")
             raise ParameterError(f"{key}: expected a distribution table (distribution = ...), "
                                  f"got {value!r}")

@@ -62,7 +62,7 @@ from typing import Any, ClassVar
 import casadi as ca
 
 from ..errors import ParameterError
-from ..params import FieldInfo, check_value
+from ..schema import RULES, FieldInfo, check_value
 
 __all__ = [
     "BASES",
@@ -84,7 +84,7 @@ __all__ = [
 ]
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
-_RULES = ("positive", "nonnegative", "any", "ratio", "positive_or_inf", "choice", "bool", "count")
+_RULES = tuple(r for r in RULES if r != "seed")  # a law's table has no seeds
 
 
 class LawError(ParameterError):
@@ -165,7 +165,7 @@ class Parameter:
     default : float, str or bool
         Default value (a number for the numeric rules, one of ``choices`` for a choice).
     rule : str
-        Admissible values, as the rules of :mod:`flexdesign.params`: ``"positive"`` (> 0),
+        Admissible values, as the rules of :mod:`flexdesign.schema`: ``"positive"`` (> 0),
         ``"nonnegative"``, ``"any"`` (finite), ``"ratio"`` (0 <= v < 1), ``"positive_or_inf"``,
         ``"choice"``, ``"bool"`` or ``"count"`` (an integer >= 1).
     choices : tuple of str
@@ -213,7 +213,7 @@ class Parameter:
 
     @property
     def info(self) -> FieldInfo:
-        """The rule as a :class:`flexdesign.params.FieldInfo` (admissible range, messages)."""
+        """The rule as a :class:`flexdesign.schema.FieldInfo` (admissible range, messages)."""
         return FieldInfo(self.unit, self.description, self.rule, choices=self.choices)
 
 

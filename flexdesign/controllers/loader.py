@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ParameterError
-from ..params import check_value
+from ..schema import check_value, did_you_mean
 from .adaptive import VARIANTS, AdaptiveLaw
 from .base import Law, LawError, check_law
 from .lqg import LqgLaw
@@ -198,9 +198,8 @@ def law_table_values(spec: str, values: Mapping[str, Any]) -> tuple[tuple[str, A
     _check_shape(values, keys, "")
     for key in _flatten(values):
         if key not in keys:
-            close = difflib.get_close_matches(key, keys, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            why = " (computed by the law's design step)" if key in _designed_keys(law) else hint
+            why = " (computed by the law's design step)" if key in _designed_keys(law) else \
+                did_you_mean(key, keys)
             raise ParameterError(f"controller.{key}: unknown key{why} (law {law.name!r})")
     flat = _flatten(values)
     return tuple((p.key, check_value("controller", p.key, p.info, flat.get(p.key, p.default)))

@@ -110,6 +110,7 @@ import numpy as np
 import scipy.signal
 from threadpoolctl import threadpool_limits
 
+from ..schema import MAX_MODES
 from .base import DesignContext, Inputs, Law, LawError, Outputs, Parameter, PointContext, Signal, State
 
 __all__ = ["LqgLaw", "LqgDesign", "lqg_design"]
@@ -180,8 +181,6 @@ _PARAMETERS: tuple[Parameter, ...] = (
 
 def _layout(config: Mapping[str, Any]) -> tuple[int, int, bool]:
     """(N_design, plant states of the design model, design_delay), N_design range-checked."""
-    from ..params import MAX_MODES
-
     n = int(config["N_design"])
     if not 1 <= n <= MAX_MODES:
         raise LawError(f"controller.N_design: must be an integer between 1 and {MAX_MODES}, "
