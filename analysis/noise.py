@@ -32,7 +32,6 @@ from scipy.linalg import solve_discrete_lyapunov
 from scipy.signal import butter, sosfiltfilt
 
 from flexdesign.controllers import get_law, law_for
-from flexdesign.controllers.adaptive import ESTIMATES
 from flexdesign.params import ParameterSet
 from flexdesign.simulate import simulate
 from flexdesign.trajectory import segments
@@ -227,7 +226,7 @@ def _measure(params: ParameterSet, runs, point: str, highpass_hz: float) -> tupl
     if not mask.any():
         return None, {}
     est = {}
-    for name in ESTIMATES:
+    for name, _ in clean.estimates:
         if f"{name}_hat" not in clean.signals:
             continue
         sig = clean.signals[f"{name}_hat"][mask]

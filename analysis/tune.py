@@ -55,7 +55,7 @@ The tuning spec (TOML, :func:`load_tune_spec`; the built-in default is ``analysi
     high = 1.3
 
 The metrics are the batch engine's (:data:`flexdesign.batch.SIMULATION_COLUMNS`, the definitions of
-:func:`flexdesign.experiment.controller_metrics`): :data:`METRICS`.
+:func:`flexdesign.metrics.controller_metrics`): :data:`METRICS`.
 
 Method
 ------

@@ -6,7 +6,7 @@ and returns a table with one row per run, in run order:
 
 - the overrides (one column per key, named by the key);
 - the sampled nonlinear simulation's figures (:data:`SIMULATION_COLUMNS`; the definitions of
-  :func:`flexdesign.experiment.controller_metrics`), or ``diverged`` with the time and the signal
+  :func:`flexdesign.metrics.controller_metrics`), or ``diverged`` with the time and the signal
   of :class:`~flexdesign.errors.SimulationDiverged` and NaN figures;
 - the columns of any *evaluators*: picklable callables ``evaluator(params) -> mapping`` that declare
   their columns (``evaluator.columns``: ``(name, kind, unit)`` with kind float/bool/int/str).  This
@@ -66,13 +66,12 @@ from .closedloop import (
     sampled_loop,
     structure_key,
 )
-from .controllers import law_for
-from .controllers.adaptive import ESTIMATES
+from .controllers import BUILT_IN_ESTIMATES, law_for
 from .defaults import DURATION_S
 from .design import DESIGNS, run_design
 from .errors import CalibrationError, ParameterError, SimulationDiverged
-from .experiment import controller_metrics
 from .files import write_atomic, write_json
+from .metrics import controller_metrics
 from .params import ParameterSet, key_info
 from .simulate import SimulationResult, compiled_loop
 from .study import Progress, chunk_size, fingerprint, read_state
@@ -114,7 +113,7 @@ SIMULATION_COLUMNS: tuple[tuple[str, str, str, str], ...] = (
      "1 mm (a dwell's length when it does not settle in it)"),
 ) + tuple((f"{name}_hat_final", "float", unit,
            f"final estimate of {name} (the paper's law; NaN for laws without it)")
-          for name, unit in zip(ESTIMATES, ("V.s2/rad", "V.m", "V", "V", "V.s/rad"), strict=True))
+          for name, unit in BUILT_IN_ESTIMATES)
 #: Per-run timings, s (kept out of the table: :attr:`BatchResult.timings`).
 TIMING_COLUMNS = ("time_params_s", "time_simulation_s", "time_metrics_s", "time_evaluators_s")
 _ERROR = ("error", "str", "", "why the run could not be evaluated ('' : it could)")
@@ -228,14 +227,15 @@ def run_metrics(t: np.ndarray, signals: np.ndarray, params: ParameterSet,
                 controller: str | None = None) -> dict[str, float]:
     """Figures of one run (signals array as :meth:`CompiledLoop.run` returns it).
 
-    The definitions are :func:`flexdesign.experiment.controller_metrics` (worst value over the
+    The definitions are :func:`flexdesign.metrics.controller_metrics` (worst value over the
     dwells/moves), plus the peak voltage.
     """
     law = law_for(params, controller)
     table = loop_signals(law)
     run = SimulationResult(t=t, signals={v.name: signals[:, i] for i, v in enumerate(table)},
                            controller=law.name, mode="sampled", wall_time_s=0.0,
-                           compile_time_s=0.0, units={v.name: v.unit for v in table})
+                           compile_time_s=0.0, units={v.name: v.unit for v in table},
+                           estimates=law.reported_estimates)
     m = controller_metrics(run, params)
 
     def worst(values: list[float | None]) -> float:
@@ -261,7 +261,8 @@ def run_metrics(t: np.ndarray, signals: np.ndarray, params: ParameterSet,
         "tip_settling_time_s": worst(settling),
     }
     for name, value in m["final_estimates"].items():
-        out[f"{name}_hat_final"] = math.nan if value is None else value
+        if name in dict(BUILT_IN_ESTIMATES):  # a column of the table
+            out[f"{name}_hat_final"] = math.nan if value is None else value
     return out
 
 

@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from .files import write_atomic  # noqa: E402
+from .metrics import TIP_SETTLING_BAND_M, tip_angle  # noqa: E402
 from .params import ParameterSet, TrajectoryParams  # noqa: E402
 from .simulate import SimulationResult  # noqa: E402
 from .trajectory import segments  # noqa: E402
@@ -91,8 +92,6 @@ _STYLES = ({"lw": 2.6, "ls": "-"}, {"lw": 1.5, "ls": (0, (5, 2))}, {"lw": 1.2, "
 def run_plot(run: SimulationResult, params: ParameterSet) -> Figure:
     """One law's run, in the layout of Figure 3: tracking (hub and tip), errors, voltage, root
     curvature, tip deflection (with the settling band) and the law's own signals."""
-    from .experiment import TIP_SETTLING_BAND_M, tip_angle
-
     fig, axes = plt.subplots(3, 2, figsize=(12, 10), sharex=True, layout="constrained")
     t, a = run.t, axes.ravel()
     tip = tip_angle(run, params)

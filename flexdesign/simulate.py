@@ -59,6 +59,10 @@ class SimulationResult:
         Time spent building/compiling the model, s.
     units : dict of str
         Unit of each signal.
+    estimates : tuple of (str, str)
+        The plant parameters the law estimates on line, (name, unit)
+        (:attr:`flexdesign.controllers.Law.reported_estimates`): signal ``<name>_hat`` is each
+        estimate.
     """
 
     t: np.ndarray
@@ -68,6 +72,7 @@ class SimulationResult:
     wall_time_s: float
     compile_time_s: float
     units: dict[str, str] = field(default_factory=dict)
+    estimates: tuple[tuple[str, str], ...] = ()
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.signals[name]
@@ -286,7 +291,8 @@ def simulate(params: ParameterSet, *, controller: str | None = None, duration: f
     signals = {v.name: out[:, i].copy() for i, v in enumerate(loop.signals)}
     return SimulationResult(t=t.copy(), signals=signals, controller=loop.law.name,
                             mode="sampled", wall_time_s=wall, compile_time_s=compile_time,
-                            units={v.name: v.unit for v in loop.signals})
+                            units={v.name: v.unit for v in loop.signals},
+                            estimates=loop.law.reported_estimates)
 
 
 def simulate_system(system: SymbolicSystem, *, duration: float, dt_out: float,
@@ -338,6 +344,8 @@ def _simulate_continuous(params: ParameterSet, *, controller: str | None, durati
     names = [v.name for v in system.outputs]
     signals = {name: y[:, i] for i, name in enumerate(names)}
     _check_bounds(t, signals)
-    return SimulationResult(t=t, signals=signals, controller=law_for(params, controller).name,
+    law = law_for(params, controller)
+    return SimulationResult(t=t, signals=signals, controller=law.name,
                             mode="continuous", wall_time_s=wall, compile_time_s=compile_time,
-                            units={v.name: v.unit for v in system.outputs})
+                            units={v.name: v.unit for v in system.outputs},
+                            estimates=law.reported_estimates)

@@ -27,9 +27,10 @@ from .base import (
     State,
     check_law,
 )
-from .loader import LAWS, get_law, law_config, law_for, law_table_values, resolve_spec
+from .loader import BUILT_IN_ESTIMATES, LAWS, get_law, law_config, law_for, law_table_values, resolve_spec
 
 __all__ = [
+    "BUILT_IN_ESTIMATES",
     "INPUTS",
     "LAWS",
     "DesignContext",

@@ -163,6 +163,7 @@ class AdaptiveLaw(Law):
     states = _STATES
     signals = _SIGNALS
     frozen = {n: f"x_{n}_hat" for n in ESTIMATES}
+    reported_estimates = tuple(zip(ESTIMATES, _ESTIMATE_UNITS, strict=True))
 
     def __init__(self, variant: str = "adaptive") -> None:
         if variant not in VARIANTS:

@@ -13,6 +13,8 @@ A law is a class deriving from :class:`Law` with
 - ``states``: a table of :class:`State` (name, unit, initial value or the key of the parameter
   holding it);
 - ``signals``: internal signals (:class:`Signal`) for plots, tables and FMU outputs;
+- optionally ``reported_estimates``: the plant parameters the law estimates on line, each the
+  signal ``<name>_hat``; a run reports their final values (``metrics.json``, the batch table);
 - ``time``: ``"continuous"`` (``equations`` returns the state derivative; the digital loop
   integrates it over a sampling period with the forward-Euler rule) or ``"discrete"``
   (``equations`` returns x[k+1]);
@@ -308,6 +310,11 @@ class Law:
     signals: ClassVar[tuple[Signal, ...]] = ()
     #: States held constant in the linearisation (adaptation), by the label the analysis reports.
     frozen: ClassVar[Mapping[str, str]] = {}
+    #: Plant parameters the law estimates on line, as (name, unit): the law's signal
+    #: ``<name>_hat`` is the estimate (NaN where a variant does not estimate it).  A run reports
+    #: their final values (``final_estimates`` of :func:`flexdesign.metrics.controller_metrics`,
+    #: ``<name>_hat_final`` of the batch table).
+    reported_estimates: ClassVar[tuple[tuple[str, str], ...]] = ()
 
     # -- what a subclass provides ------------------------------------------------------------
     def equations(self, x: ca.SX, y: Inputs, p: Mapping[str, Any]) -> Outputs:
@@ -528,6 +535,7 @@ def check_law(law: Any, *, source: str = "") -> None:
     for label, state in dict(law.frozen).items():
         if state not in {s.name for s in states}:
             raise _fail(law, f"frozen {label!r}: {state!r} is not a state", source)
+    _check_estimates(law, source)
     _check_table(law, config, names, source)
     x = ca.SX.sym("x", len(states))
     y = Inputs(*(ca.SX.sym(n) for n, _, _ in INPUTS))
@@ -554,6 +562,23 @@ def check_law(law: Any, *, source: str = "") -> None:
                         source)
         check_outputs(law, Outputs(u=out.u, next=nxt, signals=out.signals), x, y, p,
                       source=source, known=(applied,))
+
+
+def _check_estimates(law: Law, source: str) -> None:
+    """Each reported estimate is a (name, unit) pair with a signal ``<name>_hat`` of that unit."""
+    units = {s.name: s.unit for s in law.signals}
+    entries = law.reported_estimates
+    if not isinstance(entries, tuple | list):
+        raise _fail(law, "reported_estimates must be a tuple of (name, unit) pairs", source)
+    for entry in entries:
+        ok = isinstance(entry, tuple | list) and len(entry) == 2 and all(
+            isinstance(v, str) for v in entry)
+        if not ok:
+            raise _fail(law, f"reported_estimates: {entry!r} is not a (name, unit) pair", source)
+        name, unit = entry
+        if units.get(f"{name}_hat") != unit:
+            raise _fail(law, f"reported_estimates: {name!r} needs the signal {name}_hat with the "
+                             f"unit {unit!r}", source)
 
 
 def _check_table(law: Law, config: Mapping[str, Any], names: set[str], source: str) -> None:

@@ -33,7 +33,8 @@ from .base import Law, LawError, check_law
 from .lqg import LqgLaw
 from .pd_strain import PdStrainLaw
 
-__all__ = ["LAWS", "resolve_spec", "get_law", "law_table_values", "law_for", "law_config"]
+__all__ = ["LAWS", "BUILT_IN_ESTIMATES", "resolve_spec", "get_law", "law_table_values", "law_for",
+           "law_config"]
 
 #: The built-in laws by name.
 LAWS: dict[str, Callable[[], Law]] = {
@@ -41,6 +42,20 @@ LAWS: dict[str, Callable[[], Law]] = {
     "pd_strain": PdStrainLaw,
     "lqg": LqgLaw,
 }
+
+
+def _union(*tables: tuple[tuple[str, str], ...]) -> tuple[tuple[str, str], ...]:
+    out: dict[str, tuple[str, str]] = {}
+    for table in tables:
+        for name, unit in table:
+            out.setdefault(name, (name, unit))
+    return tuple(out.values())
+
+
+#: The estimates the built-in laws report (:attr:`Law.reported_estimates`), in order: what a table
+#: that has the same columns whatever law it runs holds (the batch's ``<name>_hat_final``).
+BUILT_IN_ESTIMATES: tuple[tuple[str, str], ...] = _union(
+    AdaptiveLaw.reported_estimates, PdStrainLaw.reported_estimates, LqgLaw.reported_estimates)
 
 _MODULE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
 _CLASS = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")

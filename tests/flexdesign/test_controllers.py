@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from flexdesign.closedloop import controller_system, sampled_loop, structure_key
-from flexdesign.controllers import LAWS, check_law, get_law, law_for
+from flexdesign.controllers import BUILT_IN_ESTIMATES, LAWS, check_law, get_law, law_for
 from flexdesign.errors import ParameterError
 from flexdesign.params import load_params, load_preset
 
@@ -45,6 +45,9 @@ def test_every_built_in_law_passes_the_checks():
     assert set(LAWS) >= {"adaptive", "no_friction_compensation", "unfiltered", "pd_strain"}
     for name in LAWS:
         check_law(get_law(name))
+    # what a run reports as estimates comes from the laws' tables, not from a name list
+    assert [n for n, _ in BUILT_IN_ESTIMATES] == ["J_h", "EI", "F_C", "F_SC", "F_V"]
+    assert get_law("lqg").reported_estimates == () == get_law("pd_strain").reported_estimates
 
 
 def test_a_law_file_is_found_relative_to_its_config_and_runs(tmp_path):
@@ -83,6 +86,8 @@ def test_a_law_file_is_found_relative_to_its_config_and_runs(tmp_path):
     (("tune=(1.0, 100.0)", "tune=(20.0, 100.0)"), r"default 10 lies outside its tune range"),
     (("import casadi as ca", "import casadi as ca\nraise RuntimeError('no licence')"),
      r"importing the law file raised RuntimeError: no licence"),
+    (('    states = (State', '    reported_estimates = (("K", "V"),)\n    states = (State'),
+     r"law 'my_law': reported_estimates: 'K' needs the signal K_hat with the unit 'V'"),
 ])
 def test_a_bad_law_file_is_refused_naming_the_file_and_the_problem(tmp_path, change, message):
     old, new = change
