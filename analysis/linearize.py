@@ -86,7 +86,7 @@ import control as ct
 import numpy as np
 import scipy.linalg
 
-from flexdesign.closedloop import controller_system, law_structure, parameter_values, plant_system
+from flexdesign.closedloop import controller_system, law_structure, parameter_values, plant_jacobians
 from flexdesign.controllers import PointContext, law_config, law_for
 from flexdesign.errors import ParameterError
 from flexdesign.params import ParameterSet
@@ -312,11 +312,9 @@ def _functions(params: ParameterSet, modes: int | None, controller: str | None) 
     if key in _FUNCTIONS:
         return _FUNCTIONS[key]
     plant = build_plant(params, modes=modes)
-    ps = plant_system(params, plant=plant)
+    jac = plant_jacobians(params, plant)  # the Jacobians a law's design model is evaluated from
+    ps, pj = jac.system, jac.function
     cs = controller_system(params, controller=controller, plant=plant)
-    pj = ca.Function("plant_jac", [ps.x, ps.u, ps.p],
-                     [ps.ode, ps.output, ca.jacobian(ps.ode, ps.x), ca.jacobian(ps.ode, ps.u),
-                      ca.jacobian(ps.output, ps.x), ca.jacobian(ps.output, ps.u)])
     cj = ca.Function("controller_jac", [cs.t, cs.x, cs.u, cs.p],
                      [cs.output, ca.jacobian(cs.ode, cs.x), ca.jacobian(cs.ode, cs.u),
                       ca.jacobian(cs.output, cs.x), ca.jacobian(cs.output, cs.u)])

@@ -9,6 +9,11 @@
 - :func:`structure_key` / :func:`parameter_values` - what fixes the expressions, and the value of
   every parameter symbol for a parameter set: loops of equal structure are built once and serve
   any values.
+- :func:`plant_jacobians` / :func:`dwell_model` / :func:`design_context` - the plant's Jacobians
+  (built once per plant structure; the linearisation of :mod:`flexdesign.analysis.linearize` uses
+  them), the plant linearised at the dwell, and the :class:`~flexdesign.controllers.DesignContext`
+  a law's design step receives: the laws sit below this module and never import it, so the model
+  a design step needs is passed to it here (``docs/architecture.md``).
 
 All four use the same expression builders (:meth:`flexdesign.plant.Plant.equations`, the control
 law's :meth:`~flexdesign.controllers.Law.equations`,
@@ -28,15 +33,17 @@ closed loop).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from math import ceil, pi
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from .controllers import DesignContext, Inputs, Law, Outputs, law_config, law_for
-from .controllers.base import column
+from .controllers.base import DesignModel, column, provide_design_context
 from .errors import ParameterError
 from .params import ParameterSet, TrajectoryParams, field_info
 from .plant import Plant, build_plant
@@ -64,6 +71,10 @@ __all__ = [
     "law_design_report",
     "law_state_variables",
     "plant_system",
+    "PlantJacobians",
+    "plant_jacobians",
+    "dwell_model",
+    "design_context",
     "controller_system",
     "closed_loop_system",
     "SampledLoop",
@@ -181,6 +192,86 @@ def plant_system(params: ParameterSet, *, modes: int | None = None,
                           ca.SX.sym("t"), x, u, p, out.ode, y, states, inputs, p_table, outputs)
 
 
+@dataclass(frozen=True)
+class PlantJacobians:
+    """The plant system of a plant structure and its Jacobians (:func:`plant_jacobians`).
+
+    Attributes
+    ----------
+    system : SymbolicSystem
+        :func:`plant_system` of the structure.
+    function : casadi.Function
+        (x, u, p) -> (dx/dt, y, df/dx, df/du, dy/dx, dy/du) of ``system``: every number is in p.
+    """
+
+    system: SymbolicSystem
+    function: ca.Function
+
+
+#: Plant Jacobians by plant structure and parameter names (every number is a parameter of them).
+_PLANT_JACOBIANS: dict[tuple, PlantJacobians] = {}
+
+
+def plant_jacobians(params: ParameterSet, plant: Plant) -> PlantJacobians:
+    """The plant system of ``plant`` and its Jacobians, built once per structure and reused for
+    every parameter set of that structure (the values are the function's parameter vector)."""
+    key = (*plant.structure, tuple(name for name, _ in plant.nominal))
+    if key not in _PLANT_JACOBIANS:
+        ps = plant_system(params, plant=plant)
+        f = ca.Function("plant_jac", [ps.x, ps.u, ps.p],
+                        [ps.ode, ps.output, ca.jacobian(ps.ode, ps.x), ca.jacobian(ps.ode, ps.u),
+                         ca.jacobian(ps.output, ps.x), ca.jacobian(ps.output, ps.u)])
+        if len(_PLANT_JACOBIANS) >= 32:
+            _PLANT_JACOBIANS.pop(next(iter(_PLANT_JACOBIANS)))
+        _PLANT_JACOBIANS[key] = PlantJacobians(ps, f)
+    return _PLANT_JACOBIANS[key]
+
+
+def dwell_model(params: ParameterSet, *, modes: int, outputs: Sequence[str],
+                overrides: Mapping[str, Any] | None = None) -> DesignModel:
+    """The plant linearised at the dwell of the check's small-signal model: hub at rest on
+    theta_d = R, link undeformed, u = 0, friction on its sliding branch (the stick band
+    v_stick = 0: CasADi differentiates sgn to 0, so only the viscous slope F_V remains, as in
+    :mod:`flexdesign.analysis.linearize`).
+
+    Parameters
+    ----------
+    params : ParameterSet
+        Parameter set.
+    modes : int
+        Number of assumed modes N of the model.
+    outputs : sequence of str
+        The rows of C, by the name of a :func:`plant_system` output.
+    overrides : mapping, optional
+        Changes to ``params``, nested like a TOML document (``{"drive": {"tau_e": 0.0}}``).
+
+    Raises
+    ------
+    ParameterError
+        An output that is not one of the plant's, a bad override.
+    """
+    if overrides:
+        params = params.with_overrides(overrides)
+    plant = build_plant(params, modes=modes)
+    jac = plant_jacobians(params, plant)
+    names = [v.name for v in jac.system.outputs]
+    unknown = [o for o in outputs if o not in names]
+    if unknown:
+        raise ParameterError(f"outputs: {unknown[0]!r} is not a plant output (one of "
+                             f"{', '.join(names)})")
+    values = dict(plant.nominal)
+    if "v_stick" in values:
+        values["v_stick"] = 0.0  # the sliding branch (8) at v = 0
+    p = [values[v.name] for v in jac.system.parameters]
+    x = np.zeros(jac.system.x.numel())
+    x[0] = params.trajectory.R  # the dwell (nothing depends on the hub angle itself)
+    _, _, a, b, c, _ = (np.array(v) for v in jac.function(x, [0.0, 0.0], p))
+    return DesignModel(A=a, B=b, C=c[[names.index(o) for o in outputs]],
+                       states=tuple(v.name for v in jac.system.states),
+                       inputs=tuple(v.name for v in jac.system.inputs), outputs=tuple(outputs),
+                       values=values)
+
+
 #: Inputs of the controller on its own (:func:`controller_system`): the measured signals and the
 #: reference; time is the system's own ``t``.
 CONTROLLER_INPUTS: tuple[Variable, ...] = (
@@ -246,7 +337,7 @@ def law_parameter_variables(params: ParameterSet, law: Law, plant: Plant, *,
     designed = [q.key for q in table if q.designed]
     fixed = _fixed_design(law, designed, design)
     todo = [k for k in designed if k not in fixed]
-    values = dict(law.design(_design_context(params, plant), config)) if todo else {}
+    values = dict(law.design(design_context(params, plant=plant), config)) if todo else {}
     values.update(fixed)
     missing = sorted(set(designed) - set(values))
     if missing:
@@ -279,9 +370,17 @@ def _fixed_design(law: Law, designed: list[str],
     return out
 
 
-def _design_context(params: ParameterSet, plant: Plant) -> DesignContext:
+def design_context(params: ParameterSet, *, plant: Plant | None = None) -> DesignContext:
+    """What a law's design step receives (:class:`~flexdesign.controllers.DesignContext`): the
+    parameter set, the plant (default: at ``params.link.modes``), its values, the sampling period
+    and the linear model of the plant (:func:`dwell_model` of ``params``)."""
+    plant = build_plant(params) if plant is None else plant
     return DesignContext(params=params, plant=plant, plant_values=dict(plant.nominal),
-                         period=params.sensors.period)
+                         period=params.sensors.period, linear_model=partial(dwell_model, params))
+
+
+# a law's design step called with a bare parameter set gets its context from here
+provide_design_context(design_context)
 
 
 def law_design_report(params: ParameterSet, *, controller: str | None = None) -> dict:
@@ -289,8 +388,7 @@ def law_design_report(params: ParameterSet, *, controller: str | None = None) ->
     (:meth:`~flexdesign.controllers.Law.design_report`; empty for a law without one), with the
     plant at ``params.link.modes``."""
     law = law_for(params, controller)
-    return dict(law.design_report(_design_context(params, build_plant(params)),
-                                  law_config(params)))
+    return dict(law.design_report(design_context(params), law_config(params)))
 
 
 def law_state_variables(params: ParameterSet, law: Law) -> tuple[Variable, ...]:

@@ -33,11 +33,10 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from .closedloop import _design_context
+from .closedloop import design_context
 from .controllers import law_config, law_for
 from .errors import ParameterError
 from .params import ParameterSet
-from .plant import build_plant
 from .uncertainty import nest_overrides
 
 __all__ = ["DESIGNS", "nominal_parameters", "nominal_design", "run_design", "design_summary"]
@@ -75,7 +74,7 @@ def nominal_design(params: ParameterSet, *, controller: str | None = None) -> di
     keys = [q.key for q in law.parameter_table(config) if q.designed and q.basis == "nominal"]
     if not keys:
         return {}
-    values = dict(law.design(_design_context(params, build_plant(params)), config))
+    values = dict(law.design(design_context(params), config))
     out = {}
     for key in keys:
         value = values.get(key)

@@ -57,14 +57,19 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import casadi as ca
+import numpy as np
 
 from ..errors import ParameterError
 from ..schema import RULES, FieldInfo, check_value
+
+if TYPE_CHECKING:  # annotations only: the parameter set and the plant are layers above the laws
+    from ..params import ParameterSet
+    from ..plant import Plant
 
 __all__ = [
     "BASES",
@@ -75,6 +80,8 @@ __all__ = [
     "Parameter",
     "State",
     "Signal",
+    "DesignModel",
+    "LinearModelService",
     "DesignContext",
     "PointContext",
     "Law",
@@ -82,7 +89,9 @@ __all__ = [
     "check_law",
     "check_outputs",
     "column",
+    "design_context",
     "parameter_symbols",
+    "provide_design_context",
 ]
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -242,8 +251,55 @@ class Signal:
 
 
 @dataclass(frozen=True)
+class DesignModel:
+    """A linear model of the plant a design step designs on: dx/dt = A x + B u, y = C x.
+
+    Attributes
+    ----------
+    A : ndarray
+        df/dx, n x n.
+    B : ndarray
+        df/du, n x m: one column per plant input (``inputs``: the voltage ``u``, the disturbance
+        torque ``tau_d``).
+    C : ndarray
+        dy/dx, one row per output asked for (``outputs``), n columns.
+    states, inputs, outputs : tuple of str
+        Names of the plant's states (its own coordinates: ``x_theta``, ``x_q_1``, ...), inputs and
+        the outputs of the rows of ``C``.
+    values : mapping of str to float
+        The plant parameter values the model was evaluated with (by symbol name).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    values: Mapping[str, float]
+
+
+class LinearModelService(Protocol):
+    """The service :attr:`DesignContext.linear_model`: the context's plant linearised at the
+    dwell of the check's small-signal model (hub at rest on theta_d = R, link undeformed, u = 0,
+    friction on its sliding branch: the stick band v_stick = 0, so only the viscous slope F_V acts
+    on the hub velocity), from the expressions the simulation and the check run."""
+
+    def __call__(self, *, modes: int, outputs: Sequence[str],
+                 overrides: Mapping[str, Any] | None = None) -> DesignModel:
+        """The model with ``modes`` assumed modes and the rows ``outputs`` (plant outputs:
+        ``theta``, ``theta_dot``, ``w0pp``, ``w0pp_dot``, ``w_tip``), of the context's parameter
+        set with ``overrides`` (nested like a TOML document, e.g. ``{"drive": {"tau_e": 0.0}}``)."""
+        ...
+
+
+@dataclass(frozen=True)
 class DesignContext:
     """What :meth:`Law.design` may use.
+
+    The caller that runs the design step builds it (the loop layer,
+    :func:`flexdesign.closedloop.design_context`): a law never builds a model of the plant itself,
+    it asks the context for the one it needs (``docs/architecture.md``).
 
     Attributes
     ----------
@@ -255,12 +311,43 @@ class DesignContext:
         Value of every plant parameter symbol (modal data included).
     period : float
         Sampling period h, s.
+    linear_model : LinearModelService
+        ``linear_model(modes=..., outputs=..., overrides=...)`` -> :class:`DesignModel`: the
+        plant linearised at the dwell (:class:`LinearModelService`), what the ``lqg`` law
+        designs on.
     """
 
-    params: Any
-    plant: Any
+    params: ParameterSet
+    plant: Plant
     plant_values: Mapping[str, float]
     period: float
+    linear_model: LinearModelService
+
+
+_FACTORIES: list[Callable[[ParameterSet], DesignContext]] = []
+
+
+def provide_design_context(factory: Callable[[ParameterSet], DesignContext]) -> None:
+    """Install ``factory(params) -> DesignContext``, what :func:`design_context` calls.  The loop
+    layer (:mod:`flexdesign.closedloop`) installs its own when it is imported: the laws sit below
+    it and never import it."""
+    _FACTORIES[:] = [factory]
+
+
+def design_context(params: ParameterSet) -> DesignContext:
+    """The design context of a parameter set, with the plant at its own number of modes (what
+    ``flexdesign run`` designs on), for a caller that has a parameter set and no context (e.g.
+    :func:`flexdesign.controllers.lqg.lqg_design` called with a parameter set).
+
+    Raises
+    ------
+    LawError
+        No factory is installed: nothing imported the loop layer (:mod:`flexdesign.closedloop`).
+    """
+    if not _FACTORIES:
+        raise LawError("a design context needs the closed loop's plant model: import "
+                       "flexdesign.closedloop (it provides design_context), or pass a DesignContext")
+    return _FACTORIES[0](params)
 
 
 @dataclass(frozen=True)

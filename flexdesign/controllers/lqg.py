@@ -4,7 +4,10 @@ filter, designed at the sampling rate from the linearised plant.
 Design model (:meth:`LqgLaw.design`).  The plant expressions the simulation and the check run
 (:func:`flexdesign.closedloop.plant_system`, i.e. :meth:`flexdesign.plant.Plant.equations`) with
 ``N_design`` assumed modes, linearised by CasADi at the check's small-signal point
-(:mod:`flexdesign.analysis.linearize`, ``"dwell"``): hub at rest on theta_d = R, link undeformed,
+(:mod:`flexdesign.analysis.linearize`, ``"dwell"``), as the design context gives it
+(:attr:`~flexdesign.controllers.DesignContext.linear_model`, the loop layer's
+:func:`flexdesign.closedloop.dwell_model`: the same Jacobians the check evaluates; the law builds
+no model of its own): hub at rest on theta_d = R, link undeformed,
 u = 0, friction on its sliding branch (the stick band v_stick = 0: CasADi differentiates sgn to 0,
 so only the viscous slope F_V remains; a LuGre plant is designed on the same static-friction
 model).  The drive's lag (``drive.tau_e``) and the gauge's analogue low-pass
@@ -102,7 +105,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import control as ct
@@ -111,7 +114,21 @@ import scipy.signal
 from threadpoolctl import threadpool_limits
 
 from ..schema import MAX_MODES
-from .base import DesignContext, Inputs, Law, LawError, Outputs, Parameter, PointContext, Signal, State
+from .base import (
+    DesignContext,
+    Inputs,
+    Law,
+    LawError,
+    Outputs,
+    Parameter,
+    PointContext,
+    Signal,
+    State,
+    design_context,
+)
+
+if TYPE_CHECKING:  # an annotation only: the parameter set is a layer above the laws
+    from ..params import ParameterSet
 
 __all__ = ["LqgLaw", "LqgDesign", "lqg_design"]
 
@@ -318,31 +335,14 @@ class LqgDesign:
         return {k: float(v) for k, v in out.items()}
 
 
-_JACOBIANS: dict[tuple, ca.Function] = {}
+#: The outputs of the design model: the two measurements and the tip deflection.
+_ROWS = ("theta", "w0pp", "w_tip")
 
 
-def _jacobians(params: Any, plant: Any) -> ca.Function:
-    """(x, u, p) -> (df/dx, df/du, d[theta, w0pp, w_tip]/dx) of the plant expressions, built once
-    per structure (every number is in p)."""
-    from ..closedloop import plant_system  # closedloop imports the laws: import on use
-
-    names = tuple(name for name, _ in plant.nominal)  # the order of parameter_variables()
-    key = (*plant.structure, names)
-    if key not in _JACOBIANS:
-        ps = plant_system(params, plant=plant)
-        out = [v.name for v in ps.outputs]
-        rows = ca.vertcat(*(ps.output[out.index(s)] for s in ("theta", "w0pp", "w_tip")))
-        _JACOBIANS[key] = ca.Function("lqg_design_model", [ps.x, ps.u, ps.p],
-                                      [ca.jacobian(ps.ode, ps.x), ca.jacobian(ps.ode, ps.u),
-                                       ca.jacobian(rows, ps.x)])
-    return _JACOBIANS[key]
-
-
-def _plant_model(params: Any, n: int) -> tuple[np.ndarray, ...] | tuple:
+def _plant_model(context: DesignContext, n: int) -> tuple:
     """A_c, B_c, the rows [theta, w0pp] and w_tip, the state names and the plant values of the
-    design model: the check's dwell linearisation (module docstring)."""
-    from ..plant import build_plant
-
+    design model: the check's dwell linearisation, from the context (module docstring)."""
+    params = context.params
     over: dict[str, dict[str, Any]] = {}
     if params.friction.model != "static":  # the sliding linearisation is the static model's
         over["friction"] = {"model": "static"}
@@ -350,21 +350,14 @@ def _plant_model(params: Any, n: int) -> tuple[np.ndarray, ...] | tuple:
         over["drive"] = {"tau_e": 0.0}
     if params.sensors.gauge_filter_hz > 0:  # nor the gauge's analogue filter
         over["sensors"] = {"gauge_filter_hz": 0.0}
-    if over:
-        params = params.with_overrides(over)
-    plant = build_plant(params, modes=n)
-    got = tuple(v.name for v in plant.state_variables())
+    model = context.linear_model(modes=n, outputs=_ROWS, overrides=over or None)
+    got = model.states
     expected = tuple(f"x_{nm}" for nm, _, _ in _state_units(n))
     if got != expected:
         raise LawError(f"law 'lqg': the design model knows the plant states "
                        f"{', '.join(expected)}; this plant has {', '.join(got)}")
-    values = dict(plant.nominal)
-    values["v_stick"] = 0.0  # the sliding branch (8) at v = 0, as flexdesign.analysis.linearize
-    p = [values[name] for name, _ in plant.nominal]
-    x = np.zeros(len(got))
-    x[0] = params.trajectory.R  # the dwell (nothing depends on the hub angle itself)
-    a, b, c = (np.array(v) for v in _jacobians(params, plant)(x, [0.0, 0.0], p))
-    return a, b[:, 0], c[:2], c[2], got, values
+    c = model.C
+    return model.A, model.B[:, model.inputs.index("u")], c[:2], c[2], got, dict(model.values)
 
 
 def _reference_gains(a_c: np.ndarray, b_c: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -386,8 +379,11 @@ def _reference_gains(a_c: np.ndarray, b_c: np.ndarray, n: int) -> tuple[np.ndarr
     return x_r, u_r
 
 
-def lqg_design(params: Any, config: Mapping[str, Any]) -> LqgDesign:
-    """The LQG design of a parameter set and the law's configuration (module docstring).
+def lqg_design(context: DesignContext | ParameterSet, config: Mapping[str, Any]) -> LqgDesign:
+    """The LQG design of a design context and the law's configuration (module docstring).
+
+    ``context`` may be a parameter set instead: its design context is then the loop layer's
+    (:func:`flexdesign.controllers.base.design_context`).
 
     Raises
     ------
@@ -395,12 +391,14 @@ def lqg_design(params: Any, config: Mapping[str, Any]) -> LqgDesign:
         A weight or noise that leaves a Riccati equation without a solution, or a plant the
         design model does not describe.
     """
+    if not isinstance(context, DesignContext):
+        context = design_context(context)
     n, nx, delay = _layout(config)
-    h = params.sensors.period
-    sp = params.sensors
+    h = context.params.sensors.period
+    sp = context.params.sensors
     key = (n, delay, h, tuple(sorted((k, v) for k, v in config.items())),
            float(sp.encoder_resolution), float(sp.strain_noise_std))
-    a_c, b_c, c_meas, c_tip, names, values = _plant_model(params, n)
+    a_c, b_c, c_meas, c_tip, names, values = _plant_model(context, n)
     key += (tuple(sorted(values.items())),)
     return _design(key, a_c, b_c, c_meas, c_tip, names, values)
 
@@ -574,7 +572,7 @@ class LqgLaw(Law):
 
     def design(self, context: DesignContext, config: Mapping[str, Any]) -> dict[str, float]:
         """Model, Kalman and LQR gains, reference and feed-forward (module docstring)."""
-        return lqg_design(context.params, config).values()
+        return lqg_design(context, config).values()
 
     def operating_state(self, context: PointContext,
                         config: Mapping[str, Any]) -> dict[str, float]:
@@ -591,7 +589,7 @@ class LqgLaw(Law):
 
     def design_report(self, context: DesignContext, config: Mapping[str, Any]) -> dict[str, Any]:
         """K, L, M, the poles of regulator and estimator, the weights and the design model."""
-        d = lqg_design(context.params, config)
+        d = lqg_design(context, config)
         names = list(d.state_names)
         return {
             "N_design": d.n_modes,
