@@ -114,18 +114,7 @@ import scipy.signal
 from threadpoolctl import threadpool_limits
 
 from ..schema import MAX_MODES
-from .base import (
-    DesignContext,
-    Inputs,
-    Law,
-    LawError,
-    Outputs,
-    Parameter,
-    PointContext,
-    Signal,
-    State,
-    design_context,
-)
+from .base import DesignContext, Inputs, Law, LawError, Outputs, Parameter, PointContext, Signal, State
 
 if TYPE_CHECKING:  # an annotation only: the parameter set is a layer above the laws
     from ..params import ParameterSet
@@ -383,7 +372,7 @@ def lqg_design(context: DesignContext | ParameterSet, config: Mapping[str, Any])
     """The LQG design of a design context and the law's configuration (module docstring).
 
     ``context`` may be a parameter set instead: its design context is then the loop layer's
-    (:func:`flexdesign.controllers.base.design_context`).
+    (:meth:`DesignContext.of <flexdesign.controllers.DesignContext.of>`).
 
     Raises
     ------
@@ -392,7 +381,7 @@ def lqg_design(context: DesignContext | ParameterSet, config: Mapping[str, Any])
         design model does not describe.
     """
     if not isinstance(context, DesignContext):
-        context = design_context(context)
+        context = DesignContext.of(context)
     n, nx, delay = _layout(config)
     h = context.params.sensors.period
     sp = context.params.sensors
