@@ -1,13 +1,15 @@
 """The controller interface: laws by name and from files, their tables, and what a bad law says."""
 
 import math
+import subprocess
+import sys
 import textwrap
 
 import casadi as ca
 import numpy as np
 import pytest
 
-from flexdesign.closedloop import controller_system, sampled_loop, structure_key
+from flexdesign.closedloop import controller_system, design_context, sampled_loop, structure_key
 from flexdesign.controllers import BUILT_IN_ESTIMATES, LAWS, check_law, get_law, law_for
 from flexdesign.errors import ParameterError
 from flexdesign.params import load_params, load_preset
@@ -192,3 +194,34 @@ def test_the_example_notch_removes_the_first_mode_from_the_controller():
     assert resp[0] < 1e-9 * resp[1]          # a zero of the notch at f_notch
     assert resp[2] > 0.3 * params.controller.K_p
     assert ca.__version__  # casadi imported: the law's expressions are CasADi's
+
+
+def test_a_design_step_gets_the_plants_linear_model_from_its_context():
+    # the loop builds the context; its model is the check's dwell linearisation, bit for bit
+    from flexdesign.analysis.linearize import linearise
+
+    model = design_context(PARAMS).linear_model(modes=2, outputs=("w_tip", "theta"))
+    plant = linearise(PARAMS, point="dwell", modes=2).plant
+    assert model.states == tuple(plant.state_labels) and model.inputs == ("u", "tau_d")
+    assert model.outputs == ("w_tip", "theta")
+    np.testing.assert_array_equal(model.A, np.asarray(plant.A))
+    np.testing.assert_array_equal(model.C[1], np.eye(6)[0])
+    assert model.values["v_stick"] == 0.0  # the sliding branch
+    lagged = design_context(PARAMS).linear_model(modes=2, outputs=("theta",),
+                                                 overrides={"drive": {"tau_e": 1e-3}})
+    assert lagged.states[-1] == "x_u_drive" and lagged.A.shape == (7, 7)
+    with pytest.raises(ParameterError, match=r"outputs: 'tip' is not a plant output \(one of "
+                                             r"theta, theta_dot, w0pp, w0pp_dot, w_tip\)"):
+        design_context(PARAMS).linear_model(modes=2, outputs=("tip",))
+
+
+def test_without_the_loop_layer_a_bare_parameter_set_has_no_design_context(tmp_path):
+    code = ("from flexdesign.controllers import DesignContext, LawError\n"
+            "from flexdesign.params import load_preset\n"
+            "try:\n"
+            "    DesignContext.of(load_preset())\n"
+            "except LawError as exc:\n"
+            "    print(exc)\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, check=True).stdout
+    assert "a design context needs the closed loop's plant model: import flexdesign.closedloop" in out
