@@ -134,8 +134,11 @@ def check_value(section: str, name: str, info: FieldInfo, value: Any) -> Any:
     return value
 
 
-def did_you_mean(key: str, options: Iterable[str]) -> str:
-    """``" (did you mean 'closest'?)"`` for the known key closest to ``key``, ``""`` when none is
-    close: the end of an "unknown key" message."""
+def did_you_mean(key: str, options: Iterable[str], *, section: bool = False) -> str:
+    """``" (did you mean 'closest'?)"`` for the known key closest to ``key`` (a TOML section:
+    ``" (did you mean [closest]?)"``), ``""`` when none is close: the end of an "unknown key"
+    message."""
     close = difflib.get_close_matches(key, list(options), n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+    if not close:
+        return ""
+    return f" (did you mean [{close[0]}]?)" if section else f" (did you mean {close[0]!r}?)"
