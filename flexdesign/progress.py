@@ -229,7 +229,7 @@ class Progress:
     terminal, when ``enabled`` or :func:`reporting` is on, a line such as ``runs: 50 % (10/20
     runs), 3.1 s; <note>`` each time :data:`LINE_EVERY` of the work is done (a mark passed within
     :data:`LINE_INTERVAL_S` of the previous line is reported by a later update; the end is, unless
-    the whole work took less than that); nothing otherwise.
+    the whole work took less than that and ``enabled`` was not given); nothing otherwise.
 
     Parameters
     ----------
@@ -249,6 +249,7 @@ class Progress:
                  label: str | None = None) -> None:
         self._bar = None
         self._lines = False
+        self._asked = bool(enabled)         # lines asked for: even work done in a blink ends with one
         self.total, self.unit, self.label = float(total), unit, label
         self.done, self._note = float(initial), None
         tty = _isatty()
@@ -275,8 +276,10 @@ class Progress:
         return (int(done / step + 1e-9) + 1) * step
 
     def _worth_a_line(self) -> bool:
-        """A line is worth printing once the work has taken LINE_INTERVAL_S or one was printed."""
-        return self._last > self._start or time.perf_counter() - self._start >= LINE_INTERVAL_S
+        """A line is worth printing when asked for (``enabled=True``), once the work has taken
+        LINE_INTERVAL_S, or after an earlier line."""
+        return (self._asked or self._last > self._start
+                or time.perf_counter() - self._start >= LINE_INTERVAL_S)
 
     def _line(self) -> None:
         pct = 100.0 * self.done / self.total if self.total > 0 else 100.0

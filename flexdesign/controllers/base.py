@@ -13,6 +13,8 @@ A law is a class deriving from :class:`Law` with
 - ``states``: a table of :class:`State` (name, unit, initial value or the key of the parameter
   holding it);
 - ``signals``: internal signals (:class:`Signal`) for plots, tables and FMU outputs;
+- optionally ``reported_estimates``: the plant parameters the law estimates on line, each the
+  signal ``<name>_hat``; a run reports their final values (``metrics.json``, the batch table);
 - ``time``: ``"continuous"`` (``equations`` returns the state derivative; the digital loop
   integrates it over a sampling period with the forward-Euler rule) or ``"discrete"``
   (``equations`` returns x[k+1]);
@@ -55,14 +57,19 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import casadi as ca
+import numpy as np
 
 from ..errors import ParameterError
-from ..params import FieldInfo, check_value
+from ..schema import RULES, FieldInfo, check_value
+
+if TYPE_CHECKING:  # annotations only: the parameter set and the plant are layers above the laws
+    from ..params import ParameterSet
+    from ..plant import Plant
 
 __all__ = [
     "BASES",
@@ -73,6 +80,8 @@ __all__ = [
     "Parameter",
     "State",
     "Signal",
+    "DesignModel",
+    "LinearModelService",
     "DesignContext",
     "PointContext",
     "Law",
@@ -81,10 +90,11 @@ __all__ = [
     "check_outputs",
     "column",
     "parameter_symbols",
+    "provide_design_context",
 ]
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
-_RULES = ("positive", "nonnegative", "any", "ratio", "positive_or_inf", "choice", "bool", "count")
+_RULES = tuple(r for r in RULES if r != "seed")  # a law's table has no seeds
 
 
 class LawError(ParameterError):
@@ -165,7 +175,7 @@ class Parameter:
     default : float, str or bool
         Default value (a number for the numeric rules, one of ``choices`` for a choice).
     rule : str
-        Admissible values, as the rules of :mod:`flexdesign.params`: ``"positive"`` (> 0),
+        Admissible values, as the rules of :mod:`flexdesign.schema`: ``"positive"`` (> 0),
         ``"nonnegative"``, ``"any"`` (finite), ``"ratio"`` (0 <= v < 1), ``"positive_or_inf"``,
         ``"choice"``, ``"bool"`` or ``"count"`` (an integer >= 1).
     choices : tuple of str
@@ -213,7 +223,7 @@ class Parameter:
 
     @property
     def info(self) -> FieldInfo:
-        """The rule as a :class:`flexdesign.params.FieldInfo` (admissible range, messages)."""
+        """The rule as a :class:`flexdesign.schema.FieldInfo` (admissible range, messages)."""
         return FieldInfo(self.unit, self.description, self.rule, choices=self.choices)
 
 
@@ -240,8 +250,55 @@ class Signal:
 
 
 @dataclass(frozen=True)
+class DesignModel:
+    """A linear model of the plant a design step designs on: dx/dt = A x + B u, y = C x.
+
+    Attributes
+    ----------
+    A : ndarray
+        df/dx, n x n.
+    B : ndarray
+        df/du, n x m: one column per plant input (``inputs``: the voltage ``u``, the disturbance
+        torque ``tau_d``).
+    C : ndarray
+        dy/dx, one row per output asked for (``outputs``), n columns.
+    states, inputs, outputs : tuple of str
+        Names of the plant's states (its own coordinates: ``x_theta``, ``x_q_1``, ...), inputs and
+        the outputs of the rows of ``C``.
+    values : mapping of str to float
+        The plant parameter values the model was evaluated with (by symbol name).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    values: Mapping[str, float]
+
+
+class LinearModelService(Protocol):
+    """The service :attr:`DesignContext.linear_model`: the context's plant linearised at the
+    dwell of the check's small-signal model (hub at rest on theta_d = R, link undeformed, u = 0,
+    friction on its sliding branch: the stick band v_stick = 0, so only the viscous slope F_V acts
+    on the hub velocity), from the expressions the simulation and the check run."""
+
+    def __call__(self, *, modes: int, outputs: Sequence[str],
+                 overrides: Mapping[str, Any] | None = None) -> DesignModel:
+        """The model with ``modes`` assumed modes and the rows ``outputs`` (plant outputs:
+        ``theta``, ``theta_dot``, ``w0pp``, ``w0pp_dot``, ``w_tip``), of the context's parameter
+        set with ``overrides`` (nested like a TOML document, e.g. ``{"drive": {"tau_e": 0.0}}``)."""
+        ...
+
+
+@dataclass(frozen=True)
 class DesignContext:
     """What :meth:`Law.design` may use.
+
+    The caller that runs the design step builds it (the loop layer,
+    :func:`flexdesign.closedloop.design_context`): a law never builds a model of the plant itself,
+    it asks the context for the one it needs (``docs/architecture.md``).
 
     Attributes
     ----------
@@ -253,12 +310,45 @@ class DesignContext:
         Value of every plant parameter symbol (modal data included).
     period : float
         Sampling period h, s.
+    linear_model : LinearModelService
+        ``linear_model(modes=..., outputs=..., overrides=...)`` -> :class:`DesignModel`: the
+        plant linearised at the dwell (:class:`LinearModelService`), what the ``lqg`` law
+        designs on.
     """
 
-    params: Any
-    plant: Any
+    params: ParameterSet
+    plant: Plant
     plant_values: Mapping[str, float]
     period: float
+    linear_model: LinearModelService
+
+    @classmethod
+    def of(cls, params: ParameterSet) -> DesignContext:
+        """The design context of a parameter set, with the plant at its own number of modes
+        (what ``flexdesign run`` designs on), for a caller that has a parameter set and no
+        context (e.g. :func:`flexdesign.controllers.lqg.lqg_design` called with a parameter set):
+        built by the factory the loop layer installed (:func:`provide_design_context`).
+
+        Raises
+        ------
+        LawError
+            No factory is installed: nothing imported the loop layer (:mod:`flexdesign.closedloop`).
+        """
+        if not _FACTORIES:
+            raise LawError("a design context needs the closed loop's plant model: import "
+                           "flexdesign.closedloop (it provides design_context), or pass a "
+                           "DesignContext")
+        return _FACTORIES[0](params)
+
+
+_FACTORIES: list[Callable[[ParameterSet], DesignContext]] = []
+
+
+def provide_design_context(factory: Callable[[ParameterSet], DesignContext]) -> None:
+    """Install ``factory(params) -> DesignContext``, what :meth:`DesignContext.of` calls.  The loop
+    layer (:mod:`flexdesign.closedloop`) installs its own when it is imported: the laws sit below
+    it and never import it."""
+    _FACTORIES[:] = [factory]
 
 
 @dataclass(frozen=True)
@@ -308,6 +398,11 @@ class Law:
     signals: ClassVar[tuple[Signal, ...]] = ()
     #: States held constant in the linearisation (adaptation), by the label the analysis reports.
     frozen: ClassVar[Mapping[str, str]] = {}
+    #: Plant parameters the law estimates on line, as (name, unit): the law's signal
+    #: ``<name>_hat`` is the estimate (NaN where a variant does not estimate it).  A run reports
+    #: their final values (``final_estimates`` of :func:`flexdesign.metrics.controller_metrics`,
+    #: ``<name>_hat_final`` of the batch table).
+    reported_estimates: ClassVar[tuple[tuple[str, str], ...]] = ()
 
     # -- what a subclass provides ------------------------------------------------------------
     def equations(self, x: ca.SX, y: Inputs, p: Mapping[str, Any]) -> Outputs:
@@ -528,6 +623,7 @@ def check_law(law: Any, *, source: str = "") -> None:
     for label, state in dict(law.frozen).items():
         if state not in {s.name for s in states}:
             raise _fail(law, f"frozen {label!r}: {state!r} is not a state", source)
+    _check_estimates(law, source)
     _check_table(law, config, names, source)
     x = ca.SX.sym("x", len(states))
     y = Inputs(*(ca.SX.sym(n) for n, _, _ in INPUTS))
@@ -554,6 +650,23 @@ def check_law(law: Any, *, source: str = "") -> None:
                         source)
         check_outputs(law, Outputs(u=out.u, next=nxt, signals=out.signals), x, y, p,
                       source=source, known=(applied,))
+
+
+def _check_estimates(law: Law, source: str) -> None:
+    """Each reported estimate is a (name, unit) pair with a signal ``<name>_hat`` of that unit."""
+    units = {s.name: s.unit for s in law.signals}
+    entries = law.reported_estimates
+    if not isinstance(entries, tuple | list):
+        raise _fail(law, "reported_estimates must be a tuple of (name, unit) pairs", source)
+    for entry in entries:
+        ok = isinstance(entry, tuple | list) and len(entry) == 2 and all(
+            isinstance(v, str) for v in entry)
+        if not ok:
+            raise _fail(law, f"reported_estimates: {entry!r} is not a (name, unit) pair", source)
+        name, unit = entry
+        if units.get(f"{name}_hat") != unit:
+            raise _fail(law, f"reported_estimates: {name!r} needs the signal {name}_hat with the "
+                             f"unit {unit!r}", source)
 
 
 def _check_table(law: Law, config: Mapping[str, Any], names: set[str], source: str) -> None:

@@ -27,13 +27,14 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ParameterError
-from ..params import check_value
+from ..schema import check_value, did_you_mean
 from .adaptive import VARIANTS, AdaptiveLaw
 from .base import Law, LawError, check_law
 from .lqg import LqgLaw
 from .pd_strain import PdStrainLaw
 
-__all__ = ["LAWS", "resolve_spec", "get_law", "law_table_values", "law_for", "law_config"]
+__all__ = ["LAWS", "BUILT_IN_ESTIMATES", "resolve_spec", "get_law", "law_table_values", "law_for",
+           "law_config"]
 
 #: The built-in laws by name.
 LAWS: dict[str, Callable[[], Law]] = {
@@ -41,6 +42,20 @@ LAWS: dict[str, Callable[[], Law]] = {
     "pd_strain": PdStrainLaw,
     "lqg": LqgLaw,
 }
+
+
+def _union(*tables: tuple[tuple[str, str], ...]) -> tuple[tuple[str, str], ...]:
+    out: dict[str, tuple[str, str]] = {}
+    for table in tables:
+        for name, unit in table:
+            out.setdefault(name, (name, unit))
+    return tuple(out.values())
+
+
+#: The estimates the built-in laws report (:attr:`Law.reported_estimates`), in order: what a table
+#: that has the same columns whatever law it runs holds (the batch's ``<name>_hat_final``).
+BUILT_IN_ESTIMATES: tuple[tuple[str, str], ...] = _union(
+    AdaptiveLaw.reported_estimates, PdStrainLaw.reported_estimates, LqgLaw.reported_estimates)
 
 _MODULE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
 _CLASS = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -198,9 +213,8 @@ def law_table_values(spec: str, values: Mapping[str, Any]) -> tuple[tuple[str, A
     _check_shape(values, keys, "")
     for key in _flatten(values):
         if key not in keys:
-            close = difflib.get_close_matches(key, keys, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            why = " (computed by the law's design step)" if key in _designed_keys(law) else hint
+            why = " (computed by the law's design step)" if key in _designed_keys(law) else \
+                did_you_mean(key, keys)
             raise ParameterError(f"controller.{key}: unknown key{why} (law {law.name!r})")
     flat = _flatten(values)
     return tuple((p.key, check_value("controller", p.key, p.info, flat.get(p.key, p.default)))
