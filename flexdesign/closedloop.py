@@ -43,7 +43,7 @@ import casadi as ca
 import numpy as np
 
 from .controllers import DesignContext, Inputs, Law, Outputs, law_config, law_for
-from .controllers.base import DesignModel, column, provide_design_context
+from .controllers.base import DesignModel, column
 from .errors import ParameterError
 from .params import ParameterSet, TrajectoryParams, field_info
 from .plant import Plant, build_plant
@@ -381,7 +381,6 @@ def design_context(params: ParameterSet, *, plant: Plant | None = None) -> Desig
 
 
 # a law's design step called with a bare parameter set gets its context from here
-provide_design_context(design_context)
 
 
 def law_design_report(params: ParameterSet, *, controller: str | None = None) -> dict:

@@ -57,7 +57,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
@@ -90,7 +90,6 @@ __all__ = [
     "check_outputs",
     "column",
     "parameter_symbols",
-    "provide_design_context",
 ]
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -321,34 +320,6 @@ class DesignContext:
     plant_values: Mapping[str, float]
     period: float
     linear_model: LinearModelService
-
-    @classmethod
-    def of(cls, params: ParameterSet) -> DesignContext:
-        """The design context of a parameter set, with the plant at its own number of modes
-        (what ``flexdesign run`` designs on), for a caller that has a parameter set and no
-        context (e.g. :func:`flexdesign.controllers.lqg.lqg_design` called with a parameter set):
-        built by the factory the loop layer installed (:func:`provide_design_context`).
-
-        Raises
-        ------
-        LawError
-            No factory is installed: nothing imported the loop layer (:mod:`flexdesign.closedloop`).
-        """
-        if not _FACTORIES:
-            raise LawError("a design context needs the closed loop's plant model: import "
-                           "flexdesign.closedloop (it provides design_context), or pass a "
-                           "DesignContext")
-        return _FACTORIES[0](params)
-
-
-_FACTORIES: list[Callable[[ParameterSet], DesignContext]] = []
-
-
-def provide_design_context(factory: Callable[[ParameterSet], DesignContext]) -> None:
-    """Install ``factory(params) -> DesignContext``, what :meth:`DesignContext.of` calls.  The loop
-    layer (:mod:`flexdesign.closedloop`) installs its own when it is imported: the laws sit below
-    it and never import it."""
-    _FACTORIES[:] = [factory]
 
 
 @dataclass(frozen=True)

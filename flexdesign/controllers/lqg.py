@@ -105,7 +105,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import casadi as ca
 import control as ct
@@ -115,9 +115,6 @@ from threadpoolctl import threadpool_limits
 
 from ..schema import MAX_MODES
 from .base import DesignContext, Inputs, Law, LawError, Outputs, Parameter, PointContext, Signal, State
-
-if TYPE_CHECKING:  # an annotation only: the parameter set is a layer above the laws
-    from ..params import ParameterSet
 
 __all__ = ["LqgLaw", "LqgDesign", "lqg_design"]
 
@@ -368,11 +365,11 @@ def _reference_gains(a_c: np.ndarray, b_c: np.ndarray, n: int) -> tuple[np.ndarr
     return x_r, u_r
 
 
-def lqg_design(context: DesignContext | ParameterSet, config: Mapping[str, Any]) -> LqgDesign:
+def lqg_design(context: DesignContext, config: Mapping[str, Any]) -> LqgDesign:
     """The LQG design of a design context and the law's configuration (module docstring).
 
-    ``context`` may be a parameter set instead: its design context is then the loop layer's
-    (:meth:`DesignContext.of <flexdesign.controllers.DesignContext.of>`).
+    ``context`` is what the loop layer gives a design step (for a parameter set:
+    :func:`flexdesign.closedloop.design_context`).
 
     Raises
     ------
@@ -380,8 +377,6 @@ def lqg_design(context: DesignContext | ParameterSet, config: Mapping[str, Any])
         A weight or noise that leaves a Riccati equation without a solution, or a plant the
         design model does not describe.
     """
-    if not isinstance(context, DesignContext):
-        context = DesignContext.of(context)
     n, nx, delay = _layout(config)
     h = context.params.sensors.period
     sp = context.params.sensors

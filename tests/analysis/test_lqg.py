@@ -13,7 +13,7 @@ from flexdesign.analysis.linearize import linearise
 from flexdesign.analysis.margins import analyse_point
 from flexdesign.analysis.tune import _run_command, default_tune_spec, violation
 from flexdesign.batch import BatchOptions, run_batch
-from flexdesign.closedloop import parameter_values
+from flexdesign.closedloop import design_context, parameter_values
 from flexdesign.controllers import get_law, law_config
 from flexdesign.controllers.lqg import lqg_design
 from flexdesign.params import load_params, load_preset
@@ -25,7 +25,7 @@ LQG = load_params(Path(__file__).resolve().parents[2] / "examples" / "controller
 @pytest.mark.parametrize("friction", ["static", "lugre"])
 def test_the_design_model_is_the_checks_dwell_linearisation(friction):
     params = LQG.with_overrides({"friction": {"model": friction}})
-    d = lqg_design(params, law_config(params))
+    d = lqg_design(design_context(params), law_config(params))
     # the check's small-signal model: the dwell, friction on its sliding branch (static model)
     static = params.with_overrides({"friction": {"model": "static"}})
     plant = linearise(static, point="dwell", modes=d.n_modes).plant

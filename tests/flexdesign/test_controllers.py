@@ -1,8 +1,6 @@
 """The controller interface: laws by name and from files, their tables, and what a bad law says."""
 
 import math
-import subprocess
-import sys
 import textwrap
 
 import casadi as ca
@@ -213,15 +211,3 @@ def test_a_design_step_gets_the_plants_linear_model_from_its_context():
     with pytest.raises(ParameterError, match=r"outputs: 'tip' is not a plant output \(one of "
                                              r"theta, theta_dot, w0pp, w0pp_dot, w_tip\)"):
         design_context(PARAMS).linear_model(modes=2, outputs=("tip",))
-
-
-def test_without_the_loop_layer_a_bare_parameter_set_has_no_design_context(tmp_path):
-    code = ("from flexdesign.controllers import DesignContext, LawError\n"
-            "from flexdesign.params import load_preset\n"
-            "try:\n"
-            "    DesignContext.of(load_preset())\n"
-            "except LawError as exc:\n"
-            "    print(exc)\n")
-    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                         text=True, check=True).stdout
-    assert "a design context needs the closed loop's plant model: import flexdesign.closedloop" in out

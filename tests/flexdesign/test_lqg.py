@@ -13,7 +13,7 @@ from scipy.optimize import linear_sum_assignment
 from flexdesign.analysis.check import check_stability
 from flexdesign.batch import BatchOptions, run_batch
 from flexdesign.cli import main
-from flexdesign.closedloop import controller_system, parameter_values, structure_key
+from flexdesign.closedloop import controller_system, design_context, parameter_values, structure_key
 from flexdesign.controllers import get_law, law_config
 from flexdesign.controllers.lqg import lqg_design
 from flexdesign.errors import ParameterError
@@ -55,7 +55,7 @@ def _match(got, want):
 @pytest.mark.parametrize("n_design, delay", [(1, True), (2, True), (2, False), (3, True)])
 def test_closed_loop_poles_of_the_design_model_are_the_dlqr_and_dlqe_poles(n_design, delay):
     params = _with(N_design=n_design, design_delay=delay)
-    d = lqg_design(params, law_config(params))
+    d = lqg_design(design_context(params), law_config(params))
     ac, bc, cc, dc, states = _law_jacobians(params, n_design)
     nx = d.A.shape[0]
     assert len(states) == nx + int(delay) + 1
@@ -77,7 +77,7 @@ def test_closed_loop_poles_of_the_design_model_are_the_dlqr_and_dlqe_poles(n_des
 
 
 def test_the_filter_solves_its_riccati_equation_and_the_current_gain_is_the_predictors():
-    d = lqg_design(LQG, law_config(LQG))
+    d = lqg_design(design_context(LQG), law_config(LQG))
     a, c, p = d.A, d.C, d.P
     s = c @ p @ c.T + d.R_n
     # a-priori covariance: P = A P A' - A P C' S^-1 C P A' + G Q G'
@@ -92,7 +92,7 @@ def test_the_filter_solves_its_riccati_equation_and_the_current_gain_is_the_pred
 
 
 def test_lqr_weights_follow_brysons_rule():
-    d = lqg_design(LQG, law_config(LQG))
+    d = lqg_design(design_context(LQG), law_config(LQG))
     cfg = law_config(LQG)
     names = d.augmented_names
     assert names[-2:] == ("u_prev", "x_e")
@@ -108,7 +108,7 @@ def test_lqr_weights_follow_brysons_rule():
 
 
 def test_the_reference_is_the_quasi_static_motion_of_the_model():
-    d = lqg_design(LQG, law_config(LQG))
+    d = lqg_design(design_context(LQG), law_config(LQG))
     n = d.n_modes
     values = parameter_values(LQG)
     j_total = values["J_h"] + values["rho"] * values["l"] ** 3 * values["modal_rigid_inertia"]
@@ -187,7 +187,7 @@ def test_a_run_reports_dwell_error_tip_vibration_and_the_gains(tmp_path, capsys)
     assert len(m["tip_residual_vibration_m"]) == 2
     assert all(0 < v < 3e-3 for v in m["tip_residual_vibration_m"])
     design = metrics["design"]["lqg"]
-    d = lqg_design(LQG, law_config(LQG))
+    d = lqg_design(design_context(LQG), law_config(LQG))
     assert design["N_design"] == 2 and design["N_loop"] == LQG.link.modes == 3
     np.testing.assert_array_equal(list(design["K"].values()), d.K)
     np.testing.assert_array_equal(design["L"]["matrix"], d.L)
@@ -208,7 +208,8 @@ def test_the_design_model_leaves_the_drive_lag_and_the_gauge_filter_out():
     and the ideal design's lag margin is where it stops passing)."""
     hw = LQG.with_overrides({"drive": {"tau_e": 1e-3, "u_max": 24.0},
                              "sensors": {"gauge_filter_hz": 1000.0}})
-    ideal, lagged = lqg_design(LQG, law_config(LQG)), lqg_design(hw, law_config(hw))
+    ideal = lqg_design(design_context(LQG), law_config(LQG))
+    lagged = lqg_design(design_context(hw), law_config(hw))
     for name in ("A", "B", "C", "K", "L", "M", "X_r", "U_r"):
         np.testing.assert_array_equal(getattr(lagged, name), getattr(ideal, name))
     assert lagged.state_names == ideal.state_names
