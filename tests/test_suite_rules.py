@@ -30,7 +30,10 @@ def test_undeclared():
 
 
 def _run(folder: Path, strict: bool) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if k != "FLEXDESIGN_STRICT"}
+    # the skip rules alone: neither CI's strict mode nor its CPU limit per quick test (whose
+    # summary names the heaviest test) comes from the outer run
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("FLEXDESIGN_STRICT", "FLEXDESIGN_QUICK_LIMIT_S")}
     if strict:
         env["FLEXDESIGN_STRICT"] = "1"
     return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
