@@ -1,23 +1,31 @@
-"""The vocabulary of parameter tables: a key's unit, description and rule, and the checks.
+"""The vocabulary of every input's keys: a key's unit, description and rule, and the checks.
 
 Every table of keys -- the sections of a parameter set (:mod:`flexdesign.params`), a control
 law's ``[controller]`` table (:class:`flexdesign.controllers.Parameter`), the symbols of a model
-(:class:`flexdesign.system.Variable`) -- states a key's admissible values by one of the
-:data:`RULES` and checks a value with :func:`check_value`, so a broken rule reads the same
-wherever it is found.  An unknown key is answered with the closest known one
-(:func:`did_you_mean`).
+(:class:`flexdesign.system.Variable`), the batch engine's options
+(:class:`flexdesign.batch.BatchOptions`), the check's criteria (:data:`CHECK_CRITERIA`), the
+parameters of an uncertainty spec's distributions, a tuning spec's keys and the command line's
+options (:mod:`flexdesign.options`) -- states a key's admissible values by one of the
+:data:`RULES` and checks a value with :func:`check` (or :func:`check_value`; text from the
+command line: :func:`from_text`), so a broken rule reads the same wherever it is found::
 
-This module sits below the laws and the parameter set (``docs/architecture.md``): the laws
-validate their tables with it, and the parameter set validates the ``[controller]`` section
-against the law's table.  :mod:`flexdesign.params` re-exports :class:`FieldInfo`,
-:func:`check_value`, :func:`field_info` and :data:`MAX_MODES`.
+    <where>: <rule sentence>, got <value>
+
+``where`` is the key's path (``plant.EI``), the file and the key (``tune.toml: budget``) or the
+command line's option (``--budget``); the rule sentence is :func:`rule_text`.  An unknown key is
+answered with the closest known one (:func:`did_you_mean`).
+
+This module sits below the laws and the parameter set (``docs/architecture.md``) and imports
+nothing of flexdesign but its errors; the defaults live in :mod:`flexdesign.defaults`.
+:mod:`flexdesign.params` re-exports :class:`FieldInfo`, :func:`check_value`, :func:`field_info`
+and :data:`MAX_MODES`.
 """
 
 from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -26,30 +34,51 @@ from .errors import ParameterError
 __all__ = [
     "RULES",
     "NUMERIC_RULES",
+    "INTEGER_RULES",
     "MAX_MODES",
+    "CHECK_CRITERIA",
     "FieldInfo",
     "field_info",
+    "rule_text",
+    "check",
     "check_value",
+    "check_table",
+    "from_text",
+    "shown",
     "did_you_mean",
 ]
 
-#: The rules of a key, with what a broken one says: "positive" (> 0), "nonnegative" (>= 0),
-#: "any" (finite), "ratio" (0 <= v < 1), "positive_or_inf" (> 0, inf allowed), "choice" (one
-#: of the key's choices), "bool", "count" (integer >= 1), "seed" (integer >= 0).
-RULES: tuple[str, ...] = ("positive", "nonnegative", "any", "ratio", "positive_or_inf", "choice",
-                          "bool", "count", "seed")
-#: The rules of a real number (the others: a string, a switch, an integer).
-NUMERIC_RULES: tuple[str, ...] = ("positive", "nonnegative", "any", "ratio", "positive_or_inf")
+#: The rules of a key: "positive" (> 0), "nonnegative" (>= 0), "any" (finite), "ratio"
+#: (0 <= v < 1), "fraction" (0 < v <= 1), "probability" (0 <= v <= 1), "positive_or_inf" (> 0,
+#: inf allowed), "choice" (one of the key's choices), "bool", "count" (integer >= 1, or >=
+#: ``FieldInfo.min_count``), "seed" (integer >= 0), "names" (a comma-separated list of names).
+RULES: tuple[str, ...] = ("positive", "nonnegative", "any", "ratio", "fraction", "probability",
+                          "positive_or_inf", "choice", "bool", "count", "seed", "names")
+#: The rules of a real number (the others: a string, a switch, an integer, a list of names).
+NUMERIC_RULES: tuple[str, ...] = ("positive", "nonnegative", "any", "ratio", "fraction",
+                                  "probability", "positive_or_inf")
+#: The rules of an integer.
+INTEGER_RULES: tuple[str, ...] = ("count", "seed")
 
 _RULE_TEXT = {
     "positive": "must be > 0",
     "nonnegative": "must be >= 0",
     "any": "must be a finite number",
     "ratio": "must satisfy 0 <= value < 1",
+    "fraction": "must satisfy 0 < value <= 1",
+    "probability": "must satisfy 0 <= value <= 1",
     "positive_or_inf": "must be > 0 (inf allowed)",
-    "count": "must be an integer >= 1",
-    "seed": "must be an integer >= 0",
     "bool": "must be true or false",
+    "names": "must be a comma-separated list of names",
+}
+_BOUNDS = {  # rule: (low, low admissible, high, high admissible)
+    "positive": (0.0, False, math.inf, True),
+    "positive_or_inf": (0.0, False, math.inf, True),
+    "nonnegative": (0.0, True, math.inf, True),
+    "ratio": (0.0, True, 1.0, False),
+    "fraction": (0.0, False, 1.0, True),
+    "probability": (0.0, True, 1.0, True),
+    "any": (-math.inf, True, math.inf, True),
 }
 
 #: Largest number of assumed modes (``link.modes``) and of per-mode damping keys ``plant.zeta_i``.
@@ -58,29 +87,63 @@ MAX_MODES = 12
 
 @dataclass(frozen=True)
 class FieldInfo:
-    """Unit, description and validation rule of one parameter."""
+    """Unit, description and validation rule of one key.
+
+    Attributes
+    ----------
+    unit, doc : str
+        The key's unit and what it is.
+    rule : str
+        One of :data:`RULES`.
+    choices : tuple of str
+        The admissible values of a ``"choice"`` key.
+    max_count : int, optional
+        Largest admissible value of an integer key.
+    optional : bool
+        NaN (a preset's "not set") is accepted and means "derive it".
+    min_count : int, optional
+        Smallest admissible value of a ``"count"`` key (default 1).
+    """
 
     unit: str
     doc: str
     rule: str
     choices: tuple[str, ...] = ()
     max_count: int | None = None
-    optional: bool = False  # NaN (the preset's "not set") is accepted and means "derive it"
+    optional: bool = False
+    min_count: int | None = None
 
     @property
     def min(self) -> float | None:
-        """Lower bound of the admissible range (None when unbounded)."""
-        return 0.0 if self.rule in ("positive", "nonnegative", "ratio", "positive_or_inf") else None
+        """Lower bound of a real number's admissible range (None when unbounded or not a real)."""
+        low = _BOUNDS.get(self.rule, (-math.inf,))[0]
+        return None if low == -math.inf else low
 
     @property
     def min_exclusive(self) -> bool:
         """True when the lower bound itself is not admissible."""
-        return self.rule in ("positive", "positive_or_inf")
+        return self.rule in _BOUNDS and not _BOUNDS[self.rule][1]
 
     @property
     def max(self) -> float | None:
-        """Upper bound of the admissible range (None when unbounded)."""
-        return 1.0 if self.rule == "ratio" else None
+        """Upper bound of a real number's admissible range (None when unbounded or not a real)."""
+        high = _BOUNDS.get(self.rule, (0, 0, math.inf))[2]
+        return None if high == math.inf else high
+
+    def _low_count(self) -> int:
+        return (1 if self.rule == "count" else 0) if self.min_count is None else self.min_count
+
+
+#: The criteria of the stability check (:func:`flexdesign.analysis.check.check_stability`), read
+#: by the check, a tuning spec's ``[constraints]`` and the command line; their defaults are in
+#: :mod:`flexdesign.defaults`.
+CHECK_CRITERIA: dict[str, FieldInfo] = {
+    "min_phase_margin_deg": FieldInfo("deg", "required phase margin", "nonnegative"),
+    "min_gain_margin_db": FieldInfo("dB", "required |gain margin|", "nonnegative"),
+    "delay_samples": FieldInfo("samples", "computation delay of the sampled loop", "seed"),
+    "max_modes": FieldInfo("", "cap of the convergence in the number of assumed modes", "count",
+                           max_count=MAX_MODES),
+}
 
 
 def field_info(cls: type, name: str) -> FieldInfo:
@@ -91,47 +154,115 @@ def field_info(cls: type, name: str) -> FieldInfo:
     raise KeyError(name)
 
 
-def check_value(section: str, name: str, info: FieldInfo, value: Any) -> Any:
-    """Validate and normalise one value; raise ParameterError naming ``section.name``."""
-    key = f"{section}.{name}"
+def rule_text(info: FieldInfo) -> str:
+    """The sentence of ``info``'s rule, e.g. ``must be > 0``, ``must be an integer >= 1 and <= 12``,
+    ``must be one of nominal, own``."""
+    if info.rule == "choice":
+        return f"must be one of {', '.join(info.choices)}"
+    if info.rule in INTEGER_RULES:
+        high = "" if info.max_count is None else f" and <= {info.max_count}"
+        return f"must be an integer >= {info._low_count()}{high}"
+    if info.rule not in _RULE_TEXT:
+        raise ValueError(f"rule {info.rule!r} is not one of {', '.join(RULES)}")
+    return _RULE_TEXT[info.rule]
+
+
+def shown(value: Any) -> str:
+    """A value as a message shows it: a real number in ``%g`` form, anything else as its repr."""
+    return f"{value:g}" if isinstance(value, float) else repr(value)
+
+
+def _broken(info: FieldInfo, value: Any) -> str | None:
+    """The sentence ``value`` breaks (None: it is admissible)."""
     rule = info.rule
     if rule == "choice":
-        if not isinstance(value, str):
-            raise ParameterError(f"{key}: expected a string, got {type(value).__name__}")
-        if value not in info.choices:
-            raise ParameterError(f"{key}: {value!r} is not one of {', '.join(info.choices)}")
-        return value
+        return None if isinstance(value, str) and value in info.choices else rule_text(info)
     if rule == "bool":
-        if not isinstance(value, bool):
-            raise ParameterError(f"{key}: {_RULE_TEXT[rule]}, got {value!r}")
-        return value
-    if rule in ("count", "seed"):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ParameterError(f"{key}: {_RULE_TEXT[rule]}, got {value!r}")
-        if value < (1 if rule == "count" else 0):
-            raise ParameterError(f"{key}: {_RULE_TEXT[rule]}, got {value}")
-        if info.max_count is not None and value > info.max_count:
-            raise ParameterError(f"{key}: must be <= {info.max_count}, got {value}")
-        return value
+        return None if isinstance(value, bool) else rule_text(info)
+    if rule == "names":
+        ok = isinstance(value, str) and all(n.strip() for n in value.split(","))
+        return None if ok else rule_text(info)
+    if rule in INTEGER_RULES:
+        ok = (not isinstance(value, bool) and isinstance(value, int) and value >= info._low_count()
+              and (info.max_count is None or value <= info.max_count))
+        return None if ok else rule_text(info)
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterError(f"{key}: expected a number, got {type(value).__name__} {value!r}")
-    value = float(value)
+        return "must be a number"
     if math.isnan(value):
-        if info.optional:
-            return value
-        raise ParameterError(f"{key}: must not be NaN")
+        return None if info.optional else "must not be NaN"
     if math.isinf(value) and rule != "positive_or_inf":
-        raise ParameterError(f"{key}: must be finite, got {value}")
-    ok = {
-        "positive": value > 0,
-        "positive_or_inf": value > 0,
-        "nonnegative": value >= 0,
-        "ratio": 0 <= value < 1,
-        "any": True,
-    }[rule]
-    if not ok:
-        raise ParameterError(f"{key}: {_RULE_TEXT[rule]}, got {value:g}")
+        return "must be finite"
+    low, low_in, high, high_in = _BOUNDS[rule]
+    ok = (value >= low if low_in else value > low) and (value <= high if high_in else value < high)
+    return None if ok else rule_text(info)
+
+
+def check(where: str, info: FieldInfo, value: Any, *,
+          error: type[ParameterError] = ParameterError) -> Any:
+    """Validate and normalise one value (a real number: a float; names: a list of str).
+
+    Parameters
+    ----------
+    where : str
+        What the message names: the key's path, ``file: key`` or ``--option``.
+    info : FieldInfo
+        The key's rule.
+    value : object
+        The value read.
+    error : type
+        The :class:`~flexdesign.errors.ParameterError` (subclass) raised.
+
+    Raises
+    ------
+    ParameterError
+        ``<where>: <rule sentence>, got <value>``.
+    """
+    sentence = _broken(info, value)
+    if sentence is not None:
+        raise error(f"{where}: {sentence}, got {shown(value)}")
+    if info.rule in NUMERIC_RULES:
+        return float(value)
+    if info.rule == "names":
+        return [n.strip() for n in value.split(",")]
     return value
+
+
+def check_value(section: str, name: str, info: FieldInfo, value: Any, *,
+                error: type[ParameterError] = ParameterError) -> Any:
+    """:func:`check` of key ``name`` of table ``section`` (the message names ``section.name``)."""
+    return check(f"{section}.{name}", info, value, error=error)
+
+
+def check_table(where: str, table: Mapping[str, FieldInfo], values: Mapping[str, Any], *,
+                error: type[ParameterError] = ParameterError) -> dict[str, Any]:
+    """:func:`check` of every key of ``values`` against ``table`` (``where``: the prefix of the
+    keys' names, e.g. ``"tune.toml: constraints."``); an unknown key is an error with the closest
+    known one."""
+    out = {}
+    for key, value in values.items():
+        if key not in table:
+            raise error(f"{where}{key}: unknown key{did_you_mean(key, table)}")
+        out[key] = check(f"{where}{key}", table[key], value, error=error)
+    return out
+
+
+def from_text(info: FieldInfo, text: str) -> Any:
+    """The value of ``text`` (a command-line argument) under ``info``'s rule.
+
+    Raises
+    ------
+    ParameterError
+        ``<rule sentence>, got <text>`` (the caller names the option).
+    """
+    try:
+        value: Any = (int(text) if info.rule in INTEGER_RULES
+                      else float(text) if info.rule in NUMERIC_RULES else text)
+    except ValueError:
+        raise ParameterError(f"{rule_text(info)}, got {text}") from None
+    sentence = _broken(info, value)
+    if sentence is not None:
+        raise ParameterError(f"{sentence}, got {text}")
+    return check("", info, value)
 
 
 def did_you_mean(key: str, options: Iterable[str], *, section: bool = False) -> str:

@@ -94,7 +94,7 @@ __all__ = [
 ]
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
-_RULES = tuple(r for r in RULES if r != "seed")  # a law's table has no seeds
+_RULES = tuple(r for r in RULES if r not in ("seed", "names"))  # a law's table: no seeds, lists
 
 
 class LawError(ParameterError):
