@@ -1,5 +1,6 @@
 """Every option of the ``flexdesign`` command line, defined once: flag, type, metavar or choices,
-and help (:data:`OPTIONS`), with the groups several subcommands share (:data:`CHECK`,
+and help (:data:`OPTIONS`), its rule (:data:`RULES_OF`, in the vocabulary of
+:mod:`flexdesign.schema`), with the groups several subcommands share (:data:`CHECK`,
 :data:`STUDY`).  Options default to ``None``, leaving the value to the library; the help quotes
 the defaults from :mod:`flexdesign.defaults`.  A bad value exits 2 naming the option and the rule.
 
@@ -12,15 +13,15 @@ command (a dict; ``"*"``: every other command).  Every command writes into its o
 from __future__ import annotations
 
 import argparse
-import math
 import re
 import sys
 from collections.abc import Callable, Mapping
 
 from . import defaults as D
-from .schema import MAX_MODES
+from .errors import ParameterError
+from .schema import CHECK_CRITERIA, MAX_MODES, FieldInfo, from_text
 
-__all__ = ["OPTIONS", "CHECK", "STUDY", "Parser", "add_option", "out_default", "EXIT_OK",
+__all__ = ["OPTIONS", "RULES_OF", "CHECK", "STUDY", "Parser", "add_option", "out_default", "EXIT_OK",
            "EXIT_FAILED", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED"]
 
 #: Exit codes: success; checked and failed; bad input; interrupted.
@@ -33,33 +34,38 @@ class Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message.removeprefix('argument ')}\n")
 
 
-def _number(low: float, *, integer: bool = False, strict: bool = False,
-            high: float = math.inf, why: str = "") -> Callable[[str], float]:
-    """argparse type: a finite number (an integer) >= low (> low when strict), <= high (``why``:
-    the reason of the rule, in the message)."""
-    rule = f"{'an integer' if integer else 'a number'} {'>' if strict else '>='} {low:g}" + (
-        "" if high == math.inf else f" and <= {high:g}") + (f" ({why})" if why else "")
-
-    def parse(text: str) -> float:
+def _typed(info: FieldInfo) -> Callable[[str], object]:
+    """argparse type of an option under ``info``'s rule (:func:`flexdesign.schema.from_text`): a
+    bad value reads ``--option: <rule sentence>, got <text>``, as a config key's does."""
+    def parse(text: str) -> object:
         try:
-            value = int(text) if integer else float(text)
-        except ValueError:
-            value = math.nan
-        if not (math.isfinite(value) and (value > low if strict else value >= low) and value <= high):
-            raise argparse.ArgumentTypeError(f"must be {rule}, got {text}")
-        return value
+            return from_text(info, text)
+        except ParameterError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parse.__name__ = info.rule  # argparse names the type in its own messages
     return parse
 
 
-_N, _I, _M = _number(1, integer=True), _number(0, integer=True), _number(1, integer=True, high=MAX_MODES)
-
-
-def _names(text: str) -> list[str]:
-    """argparse type: a comma-separated list of names (none empty)."""
-    names = [n.strip() for n in text.split(",")]
-    if not all(names):
-        raise argparse.ArgumentTypeError(f"must be a comma-separated list of names, got {text!r}")
-    return names
+#: The rules of the options that take a value (dest -> FieldInfo): :func:`add_option` gives each
+#: the type :func:`_typed` of its entry; the check's criteria are
+#: :data:`flexdesign.schema.CHECK_CRITERIA`.
+RULES_OF: dict[str, FieldInfo] = {
+    "duration": FieldInfo("s", "simulated time", "positive"),
+    "modes": FieldInfo("", "number of assumed modes", "count", max_count=MAX_MODES),
+    "runs": FieldInfo("", "number of runs", "count"),
+    "max_failure_probability": FieldInfo("", "largest failure probability", "probability"),
+    "chunk_size": FieldInfo("", "runs per task", "count"),
+    "budget": FieldInfo("", "gain sets to evaluate", "count", min_count=D.TUNE_MIN_POPULATION,
+                        why="one CMA-ES generation: at least the spec's population, itself >= "
+                            f"{D.TUNE_MIN_POPULATION}"),
+    "seed": FieldInfo("", "seed", "seed"),
+    "workers": FieldInfo("", "parallel workers", "count"),
+    "laws": FieldInfo("", "laws to compare", "names"),
+    "min_phase_margin": CHECK_CRITERIA["min_phase_margin_deg"],
+    "min_gain_margin": CHECK_CRITERIA["min_gain_margin_db"],
+    "delay_samples": CHECK_CRITERIA["delay_samples"],
+    "max_modes": CHECK_CRITERIA["max_modes"],
+}
 
 
 def _o(kind, meta: str | tuple | None, help_: str | Mapping[str, str], **kw) -> dict:
@@ -82,36 +88,31 @@ def _criterion(text: str, key: str, default: float) -> dict[str, str]:
                                            else f" (default {default:g})") for c, of in _CHECK_OF.items()}
 
 
-#: The smallest budget of `flexdesign tune` (one CMA-ES generation of the smallest population).
-_BUDGET = _number(D.TUNE_MIN_POPULATION, integer=True,
-                  why="one CMA-ES generation: at least the spec's population, itself >= "
-                      f"{D.TUNE_MIN_POPULATION}")
-
 #: Every option: dest -> argparse keywords (flag: --dest with dashes unless given).  ``out`` and
 #: ``duration`` take their subject and default from the subcommand's row.
 OPTIONS: dict[str, dict] = {
     "config": _o(None, "FILE", "TOML file overriding preset keys (default: preset erfanian2009)"),
     "out": _o(None, None, "output {what} (default {default})"),
-    "duration": _o(_number(0, strict=True), "S", f"simulated time of {{what}}, s (default {D.DURATION_S:g})"),
-    "modes": _o(_M, "N", {"check": "check at this number of assumed modes N only (default: converged "
+    "duration": _o(None, "S", f"simulated time of {{what}}, s (default {D.DURATION_S:g})"),
+    "modes": _o(None, "N", {"check": "check at this number of assumed modes N only (default: converged "
                            "in N, from link.modes up to --max-modes)",
                            "*": "number of assumed modes N (default: link.modes)"}),
     "json": _o(bool, None, "print JSON instead of a table"),
     "strict": _o(bool, None, "exit 1 when a check fails (neither statement nor correction holds); for CI"),
-    "min_phase_margin": _o(_number(0), "DEG", _criterion("required phase margin of {of}, deg",
+    "min_phase_margin": _o(None, "DEG", _criterion("required phase margin of {of}, deg",
                                                          "min_phase_margin_deg", D.MIN_PHASE_MARGIN_DEG)),
-    "min_gain_margin": _o(_number(0), "DB", _criterion("required |gain margin| of {of}, dB",
+    "min_gain_margin": _o(None, "DB", _criterion("required |gain margin| of {of}, dB",
                                                        "min_gain_margin_db", D.MIN_GAIN_MARGIN_DB)),
-    "delay_samples": _o(_I, "N", _criterion("computation delay of the sampled loop in {of}, samples",
+    "delay_samples": _o(None, "N", _criterion("computation delay of the sampled loop in {of}, samples",
                                             "delay_samples", D.DELAY_SAMPLES)),
-    "max_modes": _o(_M, "N", _criterion("cap of the convergence in N of {of}, at least link.modes + 2",
+    "max_modes": _o(None, "N", _criterion("cap of the convergence in N of {of}, at least link.modes + 2",
                                         "max_modes", D.MAX_CHECK_MODES)),
     "uncertainty": _o(None, "SPEC.toml", {
         "robustness": "the uncertainty spec: what varies, the number of runs, the seed (e.g. "
                       "examples/uncertainty.toml); required unless --resume",
         "compare": "an uncertainty spec (e.g. examples/uncertainty.toml): every law also runs on the "
                    "same draws of the plant (default: none, nominal runs and checks only)"}),
-    "runs": _o(_N, "N", {"robustness": "number of runs (default: the uncertainty spec's runs)",
+    "runs": _o(None, "N", {"robustness": "number of runs (default: the uncertainty spec's runs)",
                          "compare": "number of draws every law runs on (default: the uncertainty "
                                     "spec's runs; needs --uncertainty)"}),
     "check_modes": _o(None, ("converged", "run"), "N of the check: converged from the run's N (default, "
@@ -120,17 +121,17 @@ OPTIONS: dict[str, dict] = {
     "design": _o(None, ("nominal", "own"), "what each draw's law is designed on: the nominal plant, "
                  "that design held on every draw (default), or the drawn plant itself (a controller "
                  "that knows the true plant)"),
-    "max_failure_probability": _o(_number(0, high=1), "P", "exit 1 when the failure probability exceeds P"),
-    "chunk_size": _o(_N, "N", "runs per task (default: 4 per worker, at most 20)"),
+    "max_failure_probability": _o(None, "P", "exit 1 when the failure probability exceeds P"),
+    "chunk_size": _o(None, "N", "runs per task (default: 4 per worker, at most 20)"),
     "spec": _o(None, "TUNE.toml", "tuning spec (default: analysis/tune_default.toml)"),
-    "budget": _o(_BUDGET, "EVALS", "gain sets to evaluate, at least the spec's population (one CMA-ES "
+    "budget": _o(None, "EVALS", "gain sets to evaluate, at least the spec's population (one CMA-ES "
                  f"generation; >= {D.TUNE_MIN_POPULATION}, 10 for the built-in spec and the paper's "
                  "law) (default: the spec's budget; may be raised on --resume)"),
-    "seed": _o(_I, "S", {"tune": "seed of the CMA-ES search (default: the spec's seed)",
+    "seed": _o(None, "S", {"tune": "seed of the CMA-ES search (default: the spec's seed)",
                          "robustness": "master seed of the draws (default: the uncertainty spec's seed)",
                          "compare": "master seed of the draws (default: the uncertainty spec's seed; "
                                     "needs --uncertainty)"}),
-    "workers": _o(_N, "N", "parallel workers: Dask LocalCluster of N processes, or a process pool "
+    "workers": _o(None, "N", "parallel workers: Dask LocalCluster of N processes, or a process pool "
                   "with --backend processes (default: serial)"),
     "backend": _o(None, ("dask", "processes"), "with --workers: Dask (default) or local process pool"),
     "scheduler": _o(None, "ADDR", "a Dask scheduler tcp://host:port (its workers import flexdesign)"),
@@ -150,7 +151,7 @@ OPTIONS: dict[str, dict] = {
                     "aarch64-darwin (mingw-w64, gcc-aarch64-linux-gnu, PyPI's ziglang); this "
                     "machine's binary is always included (validate-fmu runs it); a missing "
                     "compiler exits 2"),
-    "laws": _o(_names, "LAW,...", "laws to compare, comma-separated: a name (adaptive, pd_strain, lqg, "
+    "laws": _o(None, "LAW,...", "laws to compare, comma-separated: a name (adaptive, pd_strain, lqg, "
                "file.py:Class) at its defaults or a config FILE.toml (its [controller]), each optionally "
                f"+SHAPER (lqg+zvd); default {','.join(D.COMPARE_LAWS)}"),
     "shaper": _o(None, ("zv", "zvd", "ei"), "shape every law's reference (designed from its own loop)"),
@@ -185,6 +186,8 @@ def add_option(p: argparse.ArgumentParser, entry: str, command: str) -> None:
     with the help text for this command."""
     name, _, detail = entry.partition("=")
     kw = dict(OPTIONS[name])
+    if name in RULES_OF:
+        kw["type"] = _typed(RULES_OF[name])
     text = kw["help"] if isinstance(kw["help"], str) else kw["help"].get(command, kw["help"].get("*"))
     if text is None:
         raise KeyError(f"option {name!r} has no help for command {command!r}")

@@ -103,6 +103,8 @@ class FieldInfo:
         NaN (a preset's "not set") is accepted and means "derive it".
     min_count : int, optional
         Smallest admissible value of a ``"count"`` key (default 1).
+    why : str
+        The reason of the rule, in its sentence (``must be an integer >= 2 (why)``).
     """
 
     unit: str
@@ -112,6 +114,7 @@ class FieldInfo:
     max_count: int | None = None
     optional: bool = False
     min_count: int | None = None
+    why: str = ""
 
     @property
     def min(self) -> float | None:
@@ -156,7 +159,11 @@ def field_info(cls: type, name: str) -> FieldInfo:
 
 def rule_text(info: FieldInfo) -> str:
     """The sentence of ``info``'s rule, e.g. ``must be > 0``, ``must be an integer >= 1 and <= 12``,
-    ``must be one of nominal, own``."""
+    ``must be one of nominal, own`` (and the rule's reason in parentheses, when it has one)."""
+    return _sentence(info) + (f" ({info.why})" if info.why else "")
+
+
+def _sentence(info: FieldInfo) -> str:
     if info.rule == "choice":
         return f"must be one of {', '.join(info.choices)}"
     if info.rule in INTEGER_RULES:

@@ -57,13 +57,13 @@ def test_an_unwritable_out_fails_before_any_work(argv, tmp_path, capsys, no_work
 
 @pytest.mark.parametrize("argv, message", [
     (["robustness", "--runs", "0"], "--runs: must be an integer >= 1, got 0"),
-    (["robustness", "--duration", "-1"], "--duration: must be a number > 0, got -1"),
-    (["robustness", "--max-failure-probability", "2"], "--max-failure-probability: must be a "
-                                                       "number >= 0 and <= 1, got 2"),
+    (["robustness", "--duration", "-1"], "--duration: must be > 0, got -1"),
+    (["robustness", "--max-failure-probability", "2"], "--max-failure-probability: must "
+                                                       "satisfy 0 <= value <= 1, got 2"),
     (["tune", "--workers", "0"], "--workers: must be an integer >= 1, got 0"),
     (["tune", "--seed", "-1"], "--seed: must be an integer >= 0, got -1"),
     (["check", "--modes", "13"], "--modes: must be an integer >= 1 and <= 12, got 13"),
-    (["check", "--min-phase-margin", "nan"], "--min-phase-margin: must be a number >= 0, got nan"),
+    (["check", "--min-phase-margin", "nan"], "--min-phase-margin: must not be NaN, got nan"),
 ])
 def test_a_bad_value_is_blamed_on_the_option_typed(argv, message, capsys):
     assert main(argv) == 2
