@@ -53,7 +53,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -68,11 +68,12 @@ from .closedloop import (
 )
 from .controllers import BUILT_IN_ESTIMATES, law_for
 from .defaults import DURATION_S
-from .design import DESIGNS, run_design
+from .design import DESIGN, run_design
 from .errors import CalibrationError, ParameterError, SimulationDiverged
 from .files import write_atomic, write_json
 from .metrics import controller_metrics
 from .params import ParameterSet, key_info
+from .schema import DURATION, FieldInfo, check
 from .simulate import SimulationResult, compiled_loop
 from .study import Progress, chunk_size, fingerprint, read_state
 from .uncertainty import nest_overrides
@@ -160,26 +161,21 @@ class BatchOptions:
         (its nominal parameter set, held fixed on its plant; module docstring).
     """
 
-    duration: float = DURATION_S
+    duration: float = field(default=DURATION_S, metadata={"info": DURATION})
     controller: str | None = None
-    substeps: int | None = None
-    chunk_size: int | None = None
-    simulate: bool = True
-    design: str = "own"
+    substeps: int | None = field(default=None, metadata={"info": FieldInfo(
+        "1", "RK4 sub-steps per sample", "count")})
+    chunk_size: int | None = field(default=None, metadata={"info": FieldInfo(
+        "1", "runs per task", "count")})
+    simulate: bool = field(default=True, metadata={"info": FieldInfo(
+        "", "run the nonlinear simulation", "bool")})
+    design: str = field(default="own", metadata={"info": DESIGN})
 
-    def __post_init__(self) -> None:
-        d = self.duration
-        if isinstance(d, bool) or not isinstance(d, int | float) or not math.isfinite(d) or d <= 0:
-            raise ParameterError(f"duration: must be a finite number > 0, got {d!r}")
-        if self.chunk_size is not None and (isinstance(self.chunk_size, bool)
-                                            or not isinstance(self.chunk_size, int)
-                                            or self.chunk_size < 1):
-            raise ParameterError(f"chunk_size: must be an integer >= 1, got {self.chunk_size!r}")
-        if self.substeps is not None and (not isinstance(self.substeps, int) or self.substeps < 1):
-            raise ParameterError(f"substeps: must be an integer >= 1, got {self.substeps!r}")
-        if self.design not in DESIGNS:
-            raise ParameterError(f"design: must be one of {', '.join(DESIGNS)}, got "
-                                 f"{self.design!r}")
+    def __post_init__(self) -> None:  # each field by its rule (None: the default applies)
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if "info" in f.metadata and value is not None:
+                check(f.name, f.metadata["info"], value)  # the value is kept as given
 
 
 @dataclass(frozen=True)

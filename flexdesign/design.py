@@ -37,14 +37,17 @@ from .closedloop import design_context
 from .controllers import law_config, law_for
 from .errors import ParameterError
 from .params import ParameterSet
+from .schema import FieldInfo, check
 from .uncertainty import nest_overrides
 
-__all__ = ["DESIGNS", "nominal_parameters", "nominal_design", "run_design", "design_summary"]
+__all__ = ["DESIGNS", "DESIGN", "nominal_parameters", "nominal_design", "run_design", "design_summary"]
 
 #: What a study's runs design their ``basis="nominal"`` numbers on: ``"nominal"`` (the study's
 #: nominal parameter set, :func:`nominal_parameters`) or ``"own"`` (each run's own parameter set:
 #: the controller knows the drawn plant; what the studies did before the design basis existed).
 DESIGNS = ("nominal", "own")
+#: The rule of a design basis (``design=`` of :func:`run_design`, ``BatchOptions.design``).
+DESIGN = FieldInfo("", "what a run's law is designed on", "choice", choices=DESIGNS)
 
 #: Keys of a run's overrides that belong to its nominal parameter set.
 _CONTROLLER = "controller."
@@ -113,8 +116,7 @@ def design_summary(base: ParameterSet, *, design: str = "nominal",
     ParameterError
         ``design`` is not one of :data:`DESIGNS`; errors of :func:`nominal_design`.
     """
-    if design not in DESIGNS:
-        raise ParameterError(f"design: must be one of {', '.join(DESIGNS)}, got {design!r}")
+    check("design", DESIGN, design)
     law = law_for(base, controller)
     table = [q for q in law.parameter_table(law_config(base)) if q.designed]
     fixed = [q.key for q in table if q.basis == "nominal"] if design == "nominal" else []

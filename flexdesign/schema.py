@@ -37,6 +37,7 @@ __all__ = [
     "INTEGER_RULES",
     "MAX_MODES",
     "CHECK_CRITERIA",
+    "DURATION",
     "FieldInfo",
     "field_info",
     "rule_text",
@@ -147,6 +148,11 @@ CHECK_CRITERIA: dict[str, FieldInfo] = {
     "max_modes": FieldInfo("", "cap of the convergence in the number of assumed modes", "count",
                            max_count=MAX_MODES),
 }
+
+
+#: The simulated time of a run (:func:`flexdesign.simulate.simulate`, the batch engine, a tuning
+#: spec, the command line's ``--duration``); its default is :data:`flexdesign.defaults.DURATION_S`.
+DURATION = FieldInfo("s", "simulated time of a run", "positive")
 
 
 def field_info(cls: type, name: str) -> FieldInfo:

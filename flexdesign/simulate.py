@@ -27,6 +27,7 @@ from .controllers import law_for
 from .defaults import DURATION_S
 from .errors import ParameterError, SimulationDiverged
 from .params import ParameterSet
+from .schema import DURATION, FieldInfo, check
 from .system import SymbolicSystem, override_vector
 
 __all__ = ["SimulationResult", "CompiledLoop", "compiled_loop", "simulate", "simulate_system",
@@ -37,6 +38,8 @@ __all__ = ["SimulationResult", "CompiledLoop", "compiled_loop", "simulate", "sim
 BOUNDS: dict[str, float] = {"theta": 1e3, "theta_dot": 1e4, "u": 1e6, "w0pp": 1e3, "s": 1e5}
 
 _CHUNK = 1000
+_MODE = FieldInfo("", "the digital controller or the continuous one", "choice",
+                  choices=("sampled", "continuous"))
 _compiled: dict[tuple, ca.Function] = {}
 
 
@@ -272,13 +275,11 @@ def simulate(params: ParameterSet, *, controller: str | None = None, duration: f
     SimulationDiverged
         NaN/inf or a signal beyond :data:`BOUNDS`; names the time and the signal.
     """
-    if not (isinstance(duration, int | float) and np.isfinite(duration) and duration > 0):
-        raise ParameterError(f"duration: must be a finite number > 0, got {duration!r}")
+    check("duration", DURATION, duration)
     if mode == "continuous":
         return _simulate_continuous(params, controller=controller, duration=float(duration),
                                     modes=modes, overrides=overrides, design=design)
-    if mode != "sampled":
-        raise ParameterError(f"mode: must be 'sampled' or 'continuous', got {mode!r}")
+    check("mode", _MODE, mode)
     t0 = time.perf_counter()
     loop = sampled_loop(params, controller=controller, modes=modes, ideal=ideal,
                         substeps=substeps, design=design)

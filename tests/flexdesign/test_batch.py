@@ -145,7 +145,7 @@ def test_an_invalid_run_is_recorded_not_raised():
 def test_options_are_validated():
     with pytest.raises(ParameterError, match="chunk_size: must be an integer >= 1"):
         BatchOptions(chunk_size=0)
-    with pytest.raises(ParameterError, match="duration: must be a finite number > 0"):
+    with pytest.raises(ParameterError, match="duration: must be > 0, got -1"):
         BatchOptions(duration=-1.0)
     with pytest.raises(ParameterError, match="plant.F_C: the runs give values of different types"):
         run_batch(BASE, [{"plant.F_C": 5.0}, {"plant.F_C": "high"}], progress=False)

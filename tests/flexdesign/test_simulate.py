@@ -89,11 +89,11 @@ def test_divergence_names_time_and_signal():
 
 def test_bad_simulation_options():
     params = load_preset()
-    with pytest.raises(ParameterError, match="duration: must be a finite number > 0"):
+    with pytest.raises(ParameterError, match="duration: must be > 0, got -1"):
         simulate(params, duration=-1)
     with pytest.raises(ParameterError, match=r"duration: must be at least one sampling period"):
         simulate(params, duration=0.0004)
-    with pytest.raises(ParameterError, match="mode: must be 'sampled' or 'continuous'"):
+    with pytest.raises(ParameterError, match="mode: must be one of sampled, continuous, got 'fast'"):
         simulate(params, duration=1, mode="fast")
     with pytest.raises(ParameterError, match="controller: 'pid' is not one of"):
         simulate(params, controller="pid", duration=1)
