@@ -69,9 +69,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 from flexdesign import defaults
-from flexdesign.params import MAX_MODES, ParameterSet
+from flexdesign.params import ParameterSet
+from flexdesign.schema import CHECK_CRITERIA, MAX_MODES, FieldInfo, check
 
 from .crossovers import eigenvalues
 from .errors import AnalysisInputError
@@ -439,17 +441,14 @@ def _fmt(value: float | None, unit: str) -> str:
     return "  none" if value is None else f"{value:6.2f} {unit}"
 
 
-def _number(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
-            or value < 0:
-        raise AnalysisInputError(f"{name}: must be a finite number >= 0, got {value!r}")
-    return float(value)
+def _criterion(name: str, value: object) -> Any:
+    """A criterion checked by its rule (:data:`flexdesign.schema.CHECK_CRITERIA`)."""
+    return check(name, CHECK_CRITERIA[name], value, error=AnalysisInputError)
 
 
-def _count(name: str, value: object, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= MAX_MODES:
-        raise AnalysisInputError(f"{name}: must be an integer in {low}..{MAX_MODES}, got {value!r}")
-    return value
+#: The rules of ``modes`` (a number of assumed modes) and of a convergence tolerance.
+_MODES = FieldInfo("", "number of assumed modes", "count", max_count=MAX_MODES)
+_TOLERANCE = FieldInfo("", "convergence tolerance", "nonnegative")
 
 
 def _verdict(point: str, label: str, modes: int, stab: Stability, m: Margins, names, *,
@@ -698,25 +697,27 @@ def check_stability(params: ParameterSet, *,
     CheckResult
         ``modes_used``, ``converged`` and ``convergence`` (the table) besides the verdicts.
     """
-    min_pm = _number("min_phase_margin_deg", min_phase_margin_deg)
-    min_gm = _number("min_gain_margin_db", min_gain_margin_db)
+    min_pm = _criterion("min_phase_margin_deg", min_phase_margin_deg)
+    min_gm = _criterion("min_gain_margin_db", min_gain_margin_db)
+    _criterion("delay_samples", delay_samples)
     if not isinstance(tolerances, Tolerances):
         raise AnalysisInputError(f"tolerances: must be a Tolerances, got {tolerances!r}")
     for f in fields(Tolerances):
-        _number(f"tolerances.{f.name}", getattr(tolerances, f.name))
+        check(f"tolerances.{f.name}", _TOLERANCE, getattr(tolerances, f.name),
+              error=AnalysisInputError)
     kw = dict(min_pm=min_pm, min_gm=min_gm, delay_samples=delay_samples, sampled=sampled,
               controller=controller, design=design, lag_margin=bool(lag_margin))
     common = dict(min_phase_margin_deg=min_pm, min_gain_margin_db=min_gm,
                   delay_samples=delay_samples, tolerances=tolerances)
     if modes is not None:
-        n = _count("modes", modes, 1)
-        cap = max(n, _count("max_modes", max_modes, 1))
+        n = check("modes", _MODES, modes, error=AnalysisInputError)
+        cap = max(n, _criterion("max_modes", max_modes))
         row = _ROWS(params, cap, **kw)(n)
         return CheckResult(passed=row.passed, verdicts=tuple(row.verdicts),
                            modes_used=n, converged=None, convergence=(row,), max_modes=cap,
                            **common)
     start = params.link.modes
-    cap = max(_count("max_modes", max_modes, 1), start + 2)
+    cap = max(_criterion("max_modes", max_modes), start + 2)
     row_of = _ROWS(params, cap, **kw)
     rows = [row_of(n) for n in range(start, start + 3)]
     problem = _window_problem(rows, tolerances)

@@ -19,7 +19,7 @@ from collections.abc import Callable, Mapping
 
 from . import defaults as D
 from .errors import ParameterError
-from .schema import CHECK_CRITERIA, MAX_MODES, FieldInfo, from_text
+from .schema import CHECK_CRITERIA, DURATION, MAX_MODES, FieldInfo, from_text
 
 __all__ = ["OPTIONS", "RULES_OF", "CHECK", "STUDY", "Parser", "add_option", "out_default", "EXIT_OK",
            "EXIT_FAILED", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED"]
@@ -50,7 +50,7 @@ def _typed(info: FieldInfo) -> Callable[[str], object]:
 #: the type :func:`_typed` of its entry; the check's criteria are
 #: :data:`flexdesign.schema.CHECK_CRITERIA`.
 RULES_OF: dict[str, FieldInfo] = {
-    "duration": FieldInfo("s", "simulated time", "positive"),
+    "duration": DURATION,
     "modes": FieldInfo("", "number of assumed modes", "count", max_count=MAX_MODES),
     "runs": FieldInfo("", "number of runs", "count"),
     "max_failure_probability": FieldInfo("", "largest failure probability", "probability"),

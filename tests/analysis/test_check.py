@@ -137,7 +137,7 @@ def test_margin_requirements_are_applied():
 
 
 def test_bad_input():
-    with pytest.raises(AnalysisInputError, match="modes: must be an integer in 1..12"):
+    with pytest.raises(AnalysisInputError, match="modes: must be an integer >= 1 and <= 12, got"):
         check_stability(PARAMS, modes=0)
     with pytest.raises(AnalysisInputError, match="tolerances.phase_margin_deg"):
         check_stability(PARAMS, tolerances=Tolerances(phase_margin_deg=-1.0))
@@ -145,6 +145,8 @@ def test_bad_input():
         check_stability(PARAMS, min_phase_margin_deg=-1.0, min_gain_margin_db=6.0)
     with pytest.raises(AnalysisInputError, match="min_gain_margin_db"):
         check_stability(PARAMS, min_phase_margin_deg=30.0, min_gain_margin_db=float("nan"))
+    with pytest.raises(AnalysisInputError, match="delay_samples: must be an integer >= 0, got -1"):
+        check_stability(PARAMS, delay_samples=-1)
     with pytest.raises(ParameterError, match="controller.k_m"):
         PARAMS.with_overrides({"controller": {"k_m": -2.0}})
     assert issubclass(AnalysisInputError, ParameterError)
