@@ -11,7 +11,7 @@ The tuning spec (TOML, :func:`load_tune_spec`; the built-in default is ``analysi
 :func:`default_tune_spec`)::
 
     method = "cma-es"      # the only method
-    budget = 400           # candidate gain sets (each evaluated on every scenario)
+    budget = 600           # candidate gain sets (each evaluated on every scenario)
     seed = 1
     population = 10        # optional; default 4 + floor(3 ln n) for n variables
     sigma0 = 0.25          # initial step in normalised coordinates
@@ -129,8 +129,8 @@ from flexdesign.controllers import get_law, law_for
 from flexdesign.defaults import DELAY_SAMPLES, DURATION_S, MAX_CHECK_MODES, TUNE_MIN_POPULATION
 from flexdesign.design import design_summary
 from flexdesign.errors import CalibrationError, ParameterError
-from flexdesign.params import MAX_MODES, RENAMED_KEYS, ParameterSet, key_info, load_preset, read_toml
-from flexdesign.schema import did_you_mean
+from flexdesign.params import RENAMED_KEYS, ParameterSet, key_info, load_preset, read_toml
+from flexdesign.schema import CHECK_CRITERIA, DURATION, FieldInfo, check, did_you_mean
 from flexdesign.study import Progress, StudyFolder, fingerprint
 from flexdesign.uncertainty import UncertaintySpec, nest_overrides, parse_uncertainty
 
@@ -145,6 +145,7 @@ __all__ = [
     "DesignVariable",
     "MetricLimit",
     "TuneSpec",
+    "SPEC_KEYS",
     "parse_tune_spec",
     "load_tune_spec",
     "default_tune_spec",
@@ -187,26 +188,41 @@ def _fail(source: str, key: str, rule: str) -> TuneSpecError:
 _FLAGS = {"min_phase_margin_deg": "min_phase_margin", "min_gain_margin_db": "min_gain_margin"}
 
 
-def _number(source: str, key: str, value: Any, *, low: float | None = None,
-            strict: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise _fail(source, key, f"must be a finite number, got {value!r}")
-    if low is not None and (value < low or (strict and value == low)):
-        raise _fail(source, key, f"must be {'>' if strict else '>='} {low:g}, got {value!r}")
-    return float(value)
+#: The rules of a tuning spec's keys (the check's criteria of ``[constraints]``:
+#: :data:`flexdesign.schema.CHECK_CRITERIA`); their defaults are :class:`TuneSpec`'s.
+SPEC_KEYS: dict[str, FieldInfo] = {
+    "method": FieldInfo("", "the search method", "choice", choices=(METHOD,),
+                        why="the only method"),
+    "budget": FieldInfo("", "candidate gain sets evaluated", "count"),
+    "seed": FieldInfo("", "seed of the search", "seed"),
+    "population": FieldInfo("", "CMA-ES population per generation", "count",
+                            min_count=TUNE_MIN_POPULATION),
+    "sigma0": FieldInfo("", "initial step in normalised coordinates", "fraction",
+                        why="coordinates span [0, 1]"),
+    "duration": DURATION,
+    "objective.risk": FieldInfo("", "worst case or mean over the scenarios", "choice",
+                                choices=("worst", "mean")),
+    "objective.weights": FieldInfo("", "weight of a metric", "nonnegative"),
+    "objective.scales": FieldInfo("", "scale of a metric", "positive"),
+    "constraints.metrics.max": FieldInfo("", "absolute limit, in the metric's unit", "positive"),
+    "constraints.metrics.max_relative": FieldInfo("", "limit, times the start's value",
+                                                  "positive"),
+    "constraints.metrics.scenarios": FieldInfo("", "where a limit applies", "choice",
+                                               choices=("all", "nominal")),
+    "variables.factor": FieldInfo("", "range of a variable around its start", "positive"),
+    "variables.low": FieldInfo("", "lower bound of a variable", "any"),
+    "variables.high": FieldInfo("", "upper bound of a variable", "any"),
+    "variables.scale": FieldInfo("", "how a variable is searched", "choice",
+                                 choices=("log", "linear")),
+    "scenarios.validation": FieldInfo("", "validation draws of the finalists", "seed"),
+    "scenarios.finalists": FieldInfo("", "candidates validated", "count"),
+} | {f"constraints.{k}": v for k, v in CHECK_CRITERIA.items()}
 
 
-def _integer(source: str, key: str, value: Any, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise _fail(source, key, f"must be an integer >= {low}, got {value!r}")
-    return value
-
-
-def _max_modes(source: str, key: str, value: Any) -> int:
-    n = _integer(source, key, value, 1)
-    if n > MAX_MODES:
-        raise _fail(source, key, f"must be <= {MAX_MODES} (the model's most modes), got {n}")
-    return n
+def _checked(source: str, key: str, value: Any, rule: str | None = None) -> Any:
+    """``value`` of spec key ``key`` checked by the rule of ``SPEC_KEYS[rule or key]``."""
+    where = f"{source}: {key}" if source else key
+    return check(where, SPEC_KEYS[rule or key], value, error=TuneSpecError)
 
 
 def _round(value: float) -> float:
@@ -308,7 +324,7 @@ class TuneSpec:
     variables: tuple[DesignVariable, ...]
     weights: tuple[tuple[str, float], ...]
     method: str = METHOD
-    budget: int = 400
+    budget: int = 600
     seed: int = 1
     population: int = 10
     sigma0: float = 0.25
@@ -340,22 +356,15 @@ class TuneSpec:
             return "--" + _FLAGS.get(key, key).replace("_", "-") if flags else key
 
         where = "" if flags else self.source
-        changes: dict[str, Any] = {}
-        if budget is not None:
-            changes["budget"] = _integer(where, name("budget"), budget, 1)
-            if budget < self.population:
-                raise _fail(where, name("budget"), f"must be >= the spec's population "
-                                                   f"({self.population}), got {budget}")
-        if seed is not None:
-            changes["seed"] = _integer(where, name("seed"), seed, 0)
-        for key, value in (("min_phase_margin_deg", min_phase_margin_deg),
-                           ("min_gain_margin_db", min_gain_margin_db)):
-            if value is not None:
-                changes[key] = _number(where, name(key), value, low=0.0)
-        if delay_samples is not None:
-            changes["delay_samples"] = _integer(where, name("delay_samples"), delay_samples, 0)
-        if max_modes is not None:
-            changes["max_modes"] = _max_modes(where, name("max_modes"), max_modes)
+        given = {"budget": budget, "seed": seed, "min_phase_margin_deg": min_phase_margin_deg,
+                 "min_gain_margin_db": min_gain_margin_db, "delay_samples": delay_samples,
+                 "max_modes": max_modes}
+        changes = {key: _checked(where, name(key), value,
+                                 key if key in SPEC_KEYS else f"constraints.{key}")
+                   for key, value in given.items() if value is not None}
+        if budget is not None and budget < self.population:
+            raise _fail(where, name("budget"), f"must be >= the spec's population "
+                                               f"({self.population}), got {budget}")
         return replace(self, **changes)
 
     def describe(self) -> str:
@@ -450,11 +459,13 @@ def _variable(base: ParameterSet, key: str, opts: Any, start: Any,
     if extra:
         raise _fail(source, where, f"a number takes low, high, factor and scale, not "
                                    f"{', '.join(extra)}")
-    factor = _number(source, f"{where}.factor", opts.get("factor", 10.0), low=1.0, strict=True)
+    factor = _checked(source, f"{where}.factor", opts.get("factor", 10.0), "variables.factor")
+    if factor <= 1:
+        raise _fail(source, f"{where}.factor", f"must be > 1, got {factor:g}")
     bounds = {}
     for b in ("low", "high"):
         if b in opts:
-            bounds[b] = _number(source, f"{where}.{b}", opts[b])
+            bounds[b] = _checked(source, f"{where}.{b}", opts[b], f"variables.{b}")
         elif not start > 0:
             raise _fail(source, where, f"the start value {start:g} has no factor range: give low "
                                        "and high")
@@ -463,9 +474,8 @@ def _variable(base: ParameterSet, key: str, opts: Any, start: Any,
     low, high = bounds["low"], bounds["high"]
     if not low < high:
         raise _fail(source, where, f"needs low < high, got {low:g} >= {high:g}")
-    scale = opts.get("scale", "log" if low > 0 else "linear")
-    if scale not in ("log", "linear"):
-        raise _fail(source, f"{where}.scale", f"must be 'log' or 'linear', got {scale!r}")
+    scale = _checked(source, f"{where}.scale", opts.get("scale", "log" if low > 0 else "linear"),
+                     "variables.scale")
     if scale == "log" and not low > 0:
         raise _fail(source, f"{where}.scale", f"log needs low > 0, got {low:g}")
     if not low <= start <= high:
@@ -513,7 +523,7 @@ def _variables(base: ParameterSet, data: Any, source: str) -> tuple[DesignVariab
     return tuple(out)
 
 
-def _metric_table(data: Any, source: str, key: str, *, positive: bool) -> dict[str, float]:
+def _metric_table(data: Any, source: str, key: str) -> dict[str, float]:
     if not isinstance(data, Mapping):
         raise _fail(source, key, "expected a table of metric = number")
     out = {}
@@ -521,7 +531,7 @@ def _metric_table(data: Any, source: str, key: str, *, positive: bool) -> dict[s
         if name not in METRICS:
             raise _fail(source, f"{key}.{name}", f"unknown metric{did_you_mean(name, METRICS)}; the "
                         f"metrics are {', '.join(METRICS)}")
-        out[name] = _number(source, f"{key}.{name}", value, low=0.0, strict=positive)
+        out[name] = _checked(source, f"{key}.{name}", value, key)
     return out
 
 
@@ -532,13 +542,11 @@ def _objective(data: Any, source: str) -> tuple[str, dict[str, float], dict[str,
     extra = sorted(set(data) - set(names))
     if extra:
         raise _fail(source, f"objective.{extra[0]}", f"unknown key{did_you_mean(extra[0], names)}")
-    risk = data.get("risk", _DEFAULT["risk"])
-    if risk not in ("worst", "mean"):
-        raise _fail(source, "objective.risk", f"must be 'worst' or 'mean', got {risk!r}")
-    weights = _metric_table(data.get("weights", {}), source, "objective.weights", positive=False)
+    risk = _checked(source, "objective.risk", data.get("risk", _DEFAULT["risk"]))
+    weights = _metric_table(data.get("weights", {}), source, "objective.weights")
     if not any(w > 0 for w in weights.values()):
         raise _fail(source, "objective.weights", "needs at least one metric with a weight > 0")
-    scales = _metric_table(data.get("scales", {}), source, "objective.scales", positive=True)
+    scales = _metric_table(data.get("scales", {}), source, "objective.scales")
     return risk, weights, scales
 
 
@@ -555,11 +563,10 @@ def _limits(data: Any, source: str) -> tuple[MetricLimit, ...]:
         extra = sorted(set(table) - {"max", "max_relative", "scenarios"})
         if extra:
             raise _fail(source, f"{key}.{extra[0]}", "unknown key (max, max_relative, scenarios)")
-        values = {b: _number(source, f"{key}.{b}", table[b], low=0.0, strict=True)
+        values = {b: _checked(source, f"{key}.{b}", table[b], f"constraints.metrics.{b}")
                   for b in ("max", "max_relative") if b in table}
-        where = table.get("scenarios", "all")
-        if where not in ("all", "nominal"):
-            raise _fail(source, f"{key}.scenarios", f"must be 'all' or 'nominal', got {where!r}")
+        where = _checked(source, f"{key}.scenarios", table.get("scenarios", "all"),
+                         "constraints.metrics.scenarios")
         out.append(MetricLimit(name, values.get("max"), values.get("max_relative"), where))
     return tuple(out)
 
@@ -576,10 +583,8 @@ def _scenarios(data: Any, base: ParameterSet, source: str, root: Path | None
     extreme_keys = table.pop("extremes", [])
     if not isinstance(extreme_keys, list) or not all(isinstance(k, str) for k in extreme_keys):
         raise _fail(source, "scenarios.extremes", f"expected a list of keys, got {extreme_keys!r}")
-    options = {"validation": _integer(source, "scenarios.validation",
-                                      table.pop("validation", _DEFAULT["validation"]), 0),
-               "finalists": _integer(source, "scenarios.finalists",
-                                     table.pop("finalists", _DEFAULT["finalists"]), 1)}
+    options = {k: _checked(source, f"scenarios.{k}", table.pop(k, _DEFAULT[k]))
+               for k in ("validation", "finalists")}
     if "uncertainty" in table:
         ref = table.pop("uncertainty")
         if not isinstance(ref, str):
@@ -645,40 +650,27 @@ def parse_tune_spec(data: Mapping[str, Any], base: ParameterSet, *, source: str 
     extra = [k for k in data if k not in _TOP]
     if extra:
         raise _fail(source, extra[0], f"unknown key{did_you_mean(extra[0], _TOP)}")
-    method = data.get("method", METHOD)
-    if method != METHOD:
-        raise _fail(source, "method", f"must be {METHOD!r} (the only method), got {method!r}")
+    method = _checked(source, "method", data.get("method", _DEFAULT["method"]))
     variables = _variables(base, data.get("variables"), source)
+    top = {k: _checked(source, k, data.get(k, _DEFAULT[k]))
+           for k in ("budget", "seed", "sigma0", "duration")}
     n = len(variables)
-    population = _integer(source, "population", data.get("population", 4 + int(3 * math.log(n))),
-                          TUNE_MIN_POPULATION)
-    budget = _integer(source, "budget", data.get("budget", _DEFAULT["budget"]), 1)
+    population = _checked(source, "population", data.get("population", 4 + int(3 * math.log(n))))
+    budget, seed, sigma0, duration = top["budget"], top["seed"], top["sigma0"], top["duration"]
     if budget < population:
         raise _fail(source, "budget", f"must be >= population ({population}), got {budget}")
-    seed = _integer(source, "seed", data.get("seed", _DEFAULT["seed"]), 0)
-    sigma0 = _number(source, "sigma0", data.get("sigma0", _DEFAULT["sigma0"]), low=0.0, strict=True)
-    if sigma0 > 1:
-        raise _fail(source, "sigma0", f"must be <= 1 (coordinates span [0, 1]), got {sigma0:g}")
-    duration = _number(source, "duration", data.get("duration", _DEFAULT["duration"]), low=0.0,
-                       strict=True)
     if "objective" not in data:
         raise _fail(source, "objective", "missing (at least [objective.weights] with one metric)")
     risk, weights, scales = _objective(data["objective"], source)
     cons = data.get("constraints", {})
     if not isinstance(cons, Mapping):
         raise _fail(source, "constraints", "expected a table")
-    names = ("min_phase_margin_deg", "min_gain_margin_db", "delay_samples", "max_modes", "metrics")
+    names = (*CHECK_CRITERIA, "metrics")
     extra = [k for k in cons if k not in names]
     if extra:
         raise _fail(source, f"constraints.{extra[0]}", f"unknown key{did_you_mean(extra[0], names)}")
-    min_pm = _number(source, "constraints.min_phase_margin_deg",
-                     cons.get("min_phase_margin_deg", _DEFAULT["min_phase_margin_deg"]), low=0.0)
-    min_gm = _number(source, "constraints.min_gain_margin_db",
-                     cons.get("min_gain_margin_db", _DEFAULT["min_gain_margin_db"]), low=0.0)
-    delay = _integer(source, "constraints.delay_samples",
-                     cons.get("delay_samples", _DEFAULT["delay_samples"]), 0)
-    max_modes = _max_modes(source, "constraints.max_modes",
-                           cons.get("max_modes", _DEFAULT["max_modes"]))
+    min_pm, min_gm, delay, max_modes = (
+        _checked(source, f"constraints.{k}", cons.get(k, _DEFAULT[k])) for k in CHECK_CRITERIA)
     limits = _limits(cons.get("metrics", {}), source)
     scen, options, table = _scenarios(data.get("scenarios"), base, source,
                                       None if root is None else Path(root))

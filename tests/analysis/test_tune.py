@@ -5,14 +5,18 @@ from __future__ import annotations
 import json
 import math
 import tomllib
+from dataclasses import fields as dataclass_fields
 from pathlib import Path
 
 import pytest
 
+from flexdesign.analysis import tune as tune_module
 from flexdesign.analysis.check import check_stability
 from flexdesign.analysis.errors import TuneSpecError
 from flexdesign.analysis.tune import (
+    SPEC_KEYS,
     DesignVariable,
+    TuneSpec,
     _chosen,
     _toml_text,
     default_tune_spec,
@@ -26,6 +30,7 @@ from flexdesign.batch import ProcessBackend, SerialBackend
 from flexdesign.cli import main
 from flexdesign.errors import ParameterError
 from flexdesign.params import load_params, load_preset
+from flexdesign.schema import CHECK_CRITERIA
 from flexdesign.uncertainty import nest_overrides
 
 BASE = load_preset()
@@ -205,7 +210,7 @@ def test_pareto_front_keeps_the_non_dominated_points():
 BAD_SPECS = [
     ({"bogus": 1}, "bogus: unknown key"),
     ({"budget": 3}, "budget: must be >= population (6)"),
-    ({"method": "nelder-mead"}, "method: must be 'cma-es'"),
+    ({"method": "nelder-mead"}, "method: must be one of cma-es (the only method), got 'nelder-mead'"),
     ({"variables": {"plant": {"F_C": {}}}}, "variables.plant: only controller keys"),
     ({"variables": {"controller": {"kk": {}}}}, "variables.controller.kk: unknown key (did you "
                                                 "mean 'k'?)"),
@@ -223,6 +228,10 @@ BAD_SPECS = [
     ({"objective": {"weights": {"u_peak_V": 0.0}}}, "objective.weights: needs at least one"),
     ({"objective": {"weights": {"u_peak_V": 1.0}, "risk": "cvar"}}, "objective.risk: must be"),
     ({"constraints": {"min_gain_margin_db": -1}}, "constraints.min_gain_margin_db: must be >= 0"),
+    ({"constraints": {"max_modes": 13}},
+     "constraints.max_modes: must be an integer >= 1 and <= 12, got 13"),
+    ({"sigma0": 1.5}, "sigma0: must satisfy 0 < value <= 1 (coordinates span [0, 1]), got 1.5"),
+    ({"population": 1}, "population: must be an integer >= 2, got 1"),
     ({"constraints": {"metrics": {"u_peak_V": {"min": 3}}}},
      "constraints.metrics.u_peak_V: needs max and/or max_relative"),
     ({"scenarios": {"runs": 2, "plant": {"F_C": {"distribution": "uniform", "low": 2.0,
@@ -243,6 +252,17 @@ def test_bad_spec_exits_2_naming_the_key(change, message, tmp_path, capsys):
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_the_built_in_spec_and_the_spec_defaults_agree():
+    # one default: a key the built-in spec states has the value a spec without it gets
+    built_in = tomllib.loads((Path(tune_module.__file__).parent / "tune_default.toml").read_text())
+    default = {f.name: f.default for f in dataclass_fields(TuneSpec)}
+    stated = {k: v for k, v in built_in.items() if not isinstance(v, dict)}
+    stated |= {k: v for k, v in built_in["constraints"].items() if k != "metrics"}
+    assert {"budget", "seed", "sigma0", "duration", "min_phase_margin_deg"} <= set(stated)
+    assert {k: default[k] for k in stated} == stated
+    assert set(SPEC_KEYS) >= set(stated) - set(CHECK_CRITERIA)
 
 
 def test_command_line_options_are_checked(tmp_path, capsys):
