@@ -18,6 +18,8 @@ __all__ = [
     "FMU_INTERFACE",
     "FMU_TIMING",
     "COMPARE_LAWS",
+    "UNCERTAINTY_RUNS",
+    "UNCERTAINTY_SEED",
 ]
 
 #: Simulated time of one run, s: the paper's 30 s experiment (reproduce, studies, FMU references).
@@ -48,3 +50,6 @@ FMU_TIMING = "sampled"
 #: Laws of ``flexdesign compare`` unless ``--laws`` names others: the paper's law and the field's
 #: standard designs, each at its defaults.
 COMPARE_LAWS = ("adaptive", "pd_strain", "lqg")
+#: Runs of an uncertainty spec that states none, and its master seed.
+UNCERTAINTY_RUNS = 100
+UNCERTAINTY_SEED = 0

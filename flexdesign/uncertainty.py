@@ -49,12 +49,14 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtr, ndtri
 
+from .defaults import UNCERTAINTY_RUNS, UNCERTAINTY_SEED
 from .errors import CalibrationError, ParameterError
 from .params import RENAMED_KEYS, FieldInfo, ParameterSet, key_info, key_value, read_toml
-from .schema import NUMERIC_RULES, did_you_mean
+from .schema import NUMERIC_RULES, check, did_you_mean
 
 __all__ = [
     "DISTRIBUTIONS",
+    "SPEC_KEYS",
     "Distribution",
     "UncertaintySpec",
     "load_uncertainty",
@@ -73,6 +75,22 @@ DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
 _REQUIRED = {"uniform": ("low", "high"), "normal": ("std",), "lognormal": ("sigma",),
              "choice": ("values",)}
 _TOP_LEVEL = ("runs", "seed", "noise")
+#: The rules of a spec's keys: its top level, and the keys of a distribution's table.
+SPEC_KEYS: dict[str, FieldInfo] = {
+    "runs": FieldInfo("", "number of runs", "count"),
+    "seed": FieldInfo("", "master seed of the draws", "seed"),
+    "noise": FieldInfo("", "sensor noise seeds per run or fixed", "choice",
+                       choices=("per-run", "fixed")),
+    "distribution": FieldInfo("", "the distribution", "choice", choices=tuple(DISTRIBUTIONS)),
+    "relative": FieldInfo("", "numbers are times the nominal value", "bool"),
+    "low": FieldInfo("", "lower bound (truncation)", "any"),
+    "high": FieldInfo("", "upper bound (truncation)", "any"),
+    "mean": FieldInfo("", "mean of a normal distribution", "any"),
+    "std": FieldInfo("", "standard deviation of a normal distribution", "positive"),
+    "median": FieldInfo("", "median of a lognormal distribution", "any"),
+    "sigma": FieldInfo("", "standard deviation of the log of a lognormal distribution",
+                       "positive"),
+}
 _SECTIONS = ("plant", "drive", "link", "friction", "controller", "trajectory", "sensors")
 _CALIBRATED = ("link.length", "link.tip_mass")
 
@@ -223,8 +241,8 @@ class UncertaintySpec:
 
     def with_options(self, *, runs: int | None = None, seed: int | None = None) -> UncertaintySpec:
         """Copy with another run count and/or master seed (validated)."""
-        n = self.runs if runs is None else _integer("runs", runs, 1, self.source)
-        s = self.seed if seed is None else _integer("seed", seed, 0, self.source)
+        n = self.runs if runs is None else check(f"{self.source}: runs", SPEC_KEYS["runs"], runs)
+        s = self.seed if seed is None else check(f"{self.source}: seed", SPEC_KEYS["seed"], seed)
         return UncertaintySpec(n, s, self.noise, self.distributions, self.calibrated, self.source)
 
     def as_dict(self) -> dict[str, Any]:
@@ -233,21 +251,10 @@ class UncertaintySpec:
                 "distributions": {d.key: d.describe() for d in self.distributions}}
 
 
-def _integer(name: str, value: Any, minimum: int, source: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ParameterError(f"{source}: {name}: must be an integer >= {minimum}, got {value!r}")
-    return value
-
-
 def _numbers(key: str, table: Mapping[str, Any], names: Sequence[str]) -> dict[str, float]:
-    out = {}
-    for name in names:
-        if name in table:
-            v = table[name]
-            if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v):
-                raise ParameterError(f"{key}: {name} must be a number, got {v!r}")
-            out[name] = float(v)
-    return out
+    """The numbers of a distribution's table, each checked by its rule (:data:`SPEC_KEYS`)."""
+    return {name: check(f"{key}.{name}", SPEC_KEYS[name], table[name])
+            for name in names if name in table}
 
 
 def _admissible(info: FieldInfo, value: float) -> bool:
@@ -283,10 +290,7 @@ def _distribution(base: ParameterSet, key: str, table: Mapping[str, Any],
     if key == "sensors.noise_seed":
         raise ParameterError(f"{key}: is derived per run from the master seed (noise = "
                              "\"per-run\"); it cannot have a distribution")
-    kind = table.get("distribution")
-    if kind not in DISTRIBUTIONS:
-        raise ParameterError(f"{key}: distribution must be one of {', '.join(DISTRIBUTIONS)}, "
-                             f"got {kind!r}")
+    kind = check(f"{key}.distribution", SPEC_KEYS["distribution"], table.get("distribution"))
     allowed = set(DISTRIBUTIONS[kind]) | {"distribution", "relative"}
     extra = sorted(set(table) - allowed)
     if extra:
@@ -295,9 +299,7 @@ def _distribution(base: ParameterSet, key: str, table: Mapping[str, Any],
     missing = [n for n in _REQUIRED[kind] if n not in table]
     if missing:
         raise ParameterError(f"{key}: {kind} needs {', '.join(missing)}")
-    relative = table.get("relative", False)
-    if not isinstance(relative, bool):
-        raise ParameterError(f"{key}: relative must be true or false, got {relative!r}")
+    relative = check(f"{key}.relative", SPEC_KEYS["relative"], table.get("relative", False))
     nominal = nominals.get(key, key_value(base, key))
     numeric = info.rule in NUMERIC_RULES
     if kind != "choice" and not numeric:
@@ -321,15 +323,11 @@ def _distribution(base: ParameterSet, key: str, table: Mapping[str, Any],
     loc = scale = math.nan
     if kind == "normal":
         scale = nums["std"] * abs(factor)
-        if not scale > 0:
-            raise ParameterError(f"{key}: std must be > 0, got {nums['std']:g}")
         loc = nums.get("mean", 1.0 if relative else nominal) * factor
         if not (low < loc + 8 * scale and high > loc - 8 * scale):
             raise ParameterError(f"{key}: the truncation [{low:g}, {high:g}] leaves no "
                                  f"probability around the mean {loc:g}")
     if kind == "lognormal":
-        if not nums["sigma"] > 0:
-            raise ParameterError(f"{key}: sigma must be > 0, got {nums['sigma']:g}")
         median = nums.get("median", 1.0 if relative else nominal) * factor
         if not median > 0:
             raise ParameterError(f"{key}: median must be > 0, got {median:g}")
@@ -417,11 +415,9 @@ def parse_uncertainty(data: Mapping[str, Any], base: ParameterSet, *,
         distribution keys, non-positive std/sigma, low >= high, a value or bound outside the key's
         admissible range, a continuous distribution on a discrete key, bad weights, ...
     """
-    runs = _integer("runs", data.get("runs", 100), 1, source)
-    seed = _integer("seed", data.get("seed", 0), 0, source)
-    noise = data.get("noise", "per-run")
-    if noise not in ("per-run", "fixed"):
-        raise ParameterError(f"{source}: noise: must be 'per-run' or 'fixed', got {noise!r}")
+    runs, seed, noise = (check(f"{source}: {k}", SPEC_KEYS[k], data.get(k, default))
+                         for k, default in (("runs", UNCERTAINTY_RUNS), ("seed", UNCERTAINTY_SEED),
+                                            ("noise", "per-run")))
     from .plant import link_calibration
 
     link = base.link

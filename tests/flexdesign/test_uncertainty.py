@@ -68,7 +68,7 @@ def test_a_relative_payload_uses_the_calibrated_nominal_and_keeps_the_length():
     ({"plant": {"F_X": {"distribution": "uniform", "low": 1, "high": 2}}},
      r"plant\.F_X: unknown key \(did you mean 'plant\.F_V'\?\)"),
     ({"plant": {"F_C": {"distribution": "normal", "std": 0.0, "low": 0}}},
-     r"plant\.F_C: std must be > 0"),
+     r"plant\.F_C\.std: must be > 0, got"),
     ({"plant": {"F_C": {"distribution": "normal", "std": 1.0}}},
      r"plant\.F_C: normal without truncation reaches low = -inf, outside the admissible "
      r"range \[0, inf\)"),
@@ -77,15 +77,15 @@ def test_a_relative_payload_uses_the_calibrated_nominal_and_keeps_the_length():
     ({"plant": {"F_C": {"distribution": "uniform", "low": 6, "high": 5}}},
      r"plant\.F_C: uniform needs low < high"),
     ({"plant": {"F_C": {"distribution": "lognormal", "sigma": -1}}},
-     r"plant\.F_C: sigma must be > 0"),
+     r"plant\.F_C\.sigma: must be > 0, got"),
     ({"plant": {"F_C": {"distribution": "gauss", "std": 1}}},
-     r"plant\.F_C: distribution must be one of uniform, normal, lognormal, choice"),
+     r"plant\.F_C\.distribution: must be one of uniform, normal, lognormal, choice, got"),
     ({"plant": {"F_C": {"distribution": "uniform", "low": 1, "high": 2, "std": 1}}},
      r"plant\.F_C: uniform takes low, high \(and relative\), not std"),
     ({"link": {"modes": {"distribution": "uniform", "low": 3, "high": 8}}},
      r"link\.modes: takes integers, so only distribution = \"choice\""),
     ({"link": {"modes": {"distribution": "choice", "values": [3, 13]}}},
-     r"link\.modes: value 13 is not admissible \(link\.modes: must be <= 12"),
+     r"link\.modes: value 13 is not admissible \(link\.modes: must be an integer >= 1 and <= 12, got 13"),
     ({"sensors": {"velocity_estimator": {"distribution": "choice", "values": ["exakt"]}}},
      r"sensors\.velocity_estimator: value 'exakt' is not admissible"),
     ({"sensors": {"gauge_position": {"distribution": "uniform", "low": 0.0, "high": 0.5}}},
@@ -108,7 +108,7 @@ def test_bad_spec_exits_2_on_the_command_line(tmp_path, capsys):
     spec.write_text('runs = 4\n[plant.F_C]\ndistribution = "normal"\nstd = -0.5\nlow = 0.0\n')
     assert main(["robustness", "--uncertainty", str(spec), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "plant.F_C: std must be > 0" in err and "Traceback" not in err
+    assert "plant.F_C.std: must be > 0, got" in err and "Traceback" not in err
     spec.write_text("runs = 0\n[plant.F_C]\ndistribution = \"uniform\"\nlow = 1\nhigh = 2\n")
     assert main(["robustness", "--uncertainty", str(spec), "--out", str(tmp_path / "o")]) == 2
     assert "runs: must be an integer >= 1" in capsys.readouterr().err
