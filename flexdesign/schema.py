@@ -204,7 +204,7 @@ def _broken(info: FieldInfo, value: Any) -> str | None:
     if math.isnan(value):
         return None if info.optional else "must not be NaN"
     if math.isinf(value) and rule != "positive_or_inf":
-        return "must be finite"
+        return rule_text(info) if rule == "any" else "must be finite"
     low, low_in, high, high_in = _BOUNDS[rule]
     ok = (value >= low if low_in else value > low) and (value <= high if high_in else value < high)
     return None if ok else rule_text(info)

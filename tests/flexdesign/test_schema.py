@@ -1,0 +1,200 @@
+"""One vocabulary, one message: every table of keys the toolkit reads -- the config sections, each
+built-in law's parameter table, the uncertainty spec, the tune spec, the command line's options,
+the batch engine's options, the check's criteria -- states its rules in ``schema.RULES``, and a
+bad value of each rule reads ``<where>: <rule sentence>, got <value>``, both from
+:func:`flexdesign.schema.check` and from the real entry point that reads the table."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields, is_dataclass
+
+import pytest
+
+from flexdesign import cli, options
+from flexdesign.analysis import tune
+from flexdesign.analysis.check import check_stability
+from flexdesign.batch import BatchOptions
+from flexdesign.controllers import get_law
+from flexdesign.controllers.loader import LAWS
+from flexdesign.errors import ParameterError
+from flexdesign.params import _SECTIONS, load_preset
+from flexdesign.schema import (
+    CHECK_CRITERIA,
+    DURATION,
+    INTEGER_RULES,
+    NUMERIC_RULES,
+    RULES,
+    FieldInfo,
+    check,
+    from_text,
+    rule_text,
+    shown,
+)
+from flexdesign.uncertainty import SPEC_KEYS as UNCERTAINTY_KEYS
+from flexdesign.uncertainty import nest_overrides, parse_uncertainty
+
+BASE = load_preset()
+
+
+def _infos(cls: type) -> dict[str, FieldInfo]:
+    if not is_dataclass(cls):  # the [controller] section: the law's table
+        return {}
+    return {f.name: f.metadata["info"] for f in fields(cls) if "info" in f.metadata}
+
+
+def _schemas() -> dict[str, dict[str, FieldInfo]]:
+    """Every table of keys, by its name: where -> FieldInfo."""
+    out = {f"config [{s}]": {f"{s}.{k}": v for k, v in _infos(cls).items()}
+           for s, cls in _SECTIONS.items() if _infos(cls)}
+    for name in LAWS:
+        out[f"law {name}"] = {f"controller.{p.key}": p.info for p in get_law(name).parameters}
+    out["uncertainty spec"] = dict(UNCERTAINTY_KEYS)
+    out["tune spec"] = dict(tune.SPEC_KEYS)
+    out["command line"] = {"--" + k.replace("_", "-"): v for k, v in options.RULES_OF.items()}
+    out["BatchOptions"] = _infos(BatchOptions)
+    out["check criteria"] = dict(CHECK_CRITERIA)
+    return out
+
+
+SCHEMAS = _schemas()
+ENTRIES = [(where, info) for table in SCHEMAS.values() for where, info in table.items()]
+
+
+def _bad(info: FieldInfo):
+    """A value that breaks ``info``'s rule (by its range, not by its type)."""
+    if info.rule in INTEGER_RULES:
+        return (1 if info.rule == "count" else 0) - 1 if info.min_count is None else info.min_count - 1
+    return {"positive": -1.0, "nonnegative": -1.0, "any": math.inf, "ratio": 1.0, "fraction": 0.0,
+            "probability": 1.5, "positive_or_inf": 0.0, "choice": "no such choice", "bool": 1,
+            "names": "a,,b"}[info.rule]
+
+
+def test_every_table_is_walked():
+    assert {"config [plant]", "config [link]", "config [sensors]", "law adaptive", "law lqg",
+            "law pd_strain", "uncertainty spec", "tune spec", "command line", "BatchOptions",
+            "check criteria"} <= set(SCHEMAS)
+    assert all(SCHEMAS.values())
+    assert len(ENTRIES) > 100
+
+
+@pytest.mark.parametrize("where, info", ENTRIES, ids=[w for w, _ in ENTRIES])
+def test_each_rule_is_in_the_vocabulary_and_a_bad_value_reads_the_one_shape(where, info):
+    assert info.rule in RULES
+    if info.rule == "choice":
+        assert info.choices
+    sentence = rule_text(info)
+    assert sentence.startswith("must ")
+    bad = _bad(info)
+    with pytest.raises(ParameterError) as exc:
+        check(where, info, bad)
+    assert str(exc.value) == f"{where}: {sentence}, got {shown(bad)}"
+    if info.rule in NUMERIC_RULES:  # a wrong type: the same shape, the sentence of a number
+        with pytest.raises(ParameterError, match=rf"^{where}: must be a number, got 'x'$"):
+            check(where, info, "x")
+
+
+def test_a_value_within_the_rule_passes_and_is_normalised():
+    assert check("k", FieldInfo("", "", "positive"), 2) == 2.0
+    assert isinstance(check("k", FieldInfo("", "", "positive"), 2), float)
+    assert check("k", FieldInfo("", "", "names"), " a, b") == ["a", "b"]
+    assert check("k", FieldInfo("", "", "count", max_count=3), 3) == 3
+    assert check("k", FieldInfo("", "", "ratio", optional=True), math.nan) != 0  # NaN: not set
+    assert from_text(FieldInfo("", "", "seed"), "0") == 0
+    with pytest.raises(ParameterError, match=r"^must be an integer >= 0, got 1\.5$"):
+        from_text(FieldInfo("", "", "seed"), "1.5")
+    with pytest.raises(ValueError, match="rule 'sometimes' is not one of"):
+        rule_text(FieldInfo("", "", "sometimes"))
+
+
+# -- the same message from the entry points -------------------------------------------------------
+
+def _text(value) -> str:
+    return str(value).lower() if isinstance(value, bool) else str(value)
+
+
+@pytest.mark.parametrize("dest", sorted(options.RULES_OF))
+def test_every_command_line_rule_reads_the_shape_at_the_option(dest, capsys):
+    info, flag = options.RULES_OF[dest], "--" + dest.replace("_", "-")
+    parser = cli._build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    command = next(c for c, p in sub.choices.items()
+                   if any(flag in a.option_strings for a in p._actions))
+    bad = _text(_bad(info))
+    with pytest.raises(SystemExit) as stop:
+        parser.parse_args([command, flag, bad])
+    assert stop.value.code == options.EXIT_BAD_INPUT
+    assert f"error: {flag}: {rule_text(info)}, got {bad}\n" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", sorted(_infos(BatchOptions)))
+def test_every_batch_option_reads_the_shape(name):
+    info = _infos(BatchOptions)[name]
+    with pytest.raises(ParameterError) as exc:
+        BatchOptions(**{name: _bad(info)})
+    assert str(exc.value) == f"{name}: {rule_text(info)}, got {shown(_bad(info))}"
+
+
+@pytest.mark.parametrize("where", sorted(w for t, s in SCHEMAS.items() if t.startswith("config")
+                                         for w in s))
+def test_every_config_key_reads_the_shape(where):
+    info = next(s[where] for s in SCHEMAS.values() if where in s)
+    with pytest.raises(ParameterError) as exc:
+        BASE.with_overrides(nest_overrides({where: _bad(info)}))
+    assert f"{where}: {rule_text(info)}, got {shown(_bad(info))}" in str(exc.value)
+
+
+@pytest.mark.parametrize("law, key", [(n, p.key) for n in ("adaptive", "pd_strain", "lqg")
+                                      for p in get_law(n).parameters if not p.designed])
+def test_every_law_parameter_reads_the_shape(law, key):
+    info = next(p.info for p in get_law(law).parameters if p.key == key)
+    base = BASE.with_overrides({"controller": {"law": law}})
+    with pytest.raises(ParameterError) as exc:
+        base.with_overrides(nest_overrides({f"controller.{key}": _bad(info)}))
+    assert f"controller.{key}: {rule_text(info)}, got {shown(_bad(info))}" in str(exc.value)
+
+
+@pytest.mark.parametrize("key", sorted(CHECK_CRITERIA))
+def test_every_check_criterion_reads_the_shape(key):
+    info = CHECK_CRITERIA[key]
+    with pytest.raises(ParameterError) as exc:
+        check_stability(BASE, **{key: _bad(info)})
+    assert str(exc.value) == f"{key}: {rule_text(info)}, got {shown(_bad(info))}"
+
+
+_DIST = {"distribution": "normal", "std": 0.1, "low": 0.5, "high": 1.5, "relative": True}
+_LOGNORMAL = {"distribution": "lognormal", "sigma": 0.1, "low": 0.5, "high": 1.5, "relative": True}
+
+
+@pytest.mark.parametrize("key", sorted(UNCERTAINTY_KEYS))
+def test_every_uncertainty_key_reads_the_shape(key):
+    info = UNCERTAINTY_KEYS[key]
+    top = key in ("runs", "seed", "noise")
+    dist = (_LOGNORMAL if key in ("median", "sigma") else _DIST) | ({} if top else {key: _bad(info)})
+    spec = {"plant": {"F_C": dist}} | ({key: _bad(info)} if top else {})
+    where = f"spec: {key}" if top else f"spec: plant.F_C.{key}"
+    with pytest.raises(ParameterError) as exc:
+        parse_uncertainty(spec, BASE, source="spec")
+    assert str(exc.value) == f"{where}: {rule_text(info)}, got {shown(_bad(info))}"
+
+
+_SPEC = {"variables": {"controller": {"k": {}}}, "objective": {"weights": {"u_peak_V": 1.0}},
+         "budget": 20, "population": 10}
+
+
+@pytest.mark.parametrize("key", sorted(k for k in tune.SPEC_KEYS if "." not in k
+                                       or k.startswith("constraints.") and k.count(".") == 1))
+def test_every_tune_spec_key_reads_the_shape(key):
+    info = tune.SPEC_KEYS[key]
+    section, _, name = key.rpartition(".")
+    spec = _SPEC | ({section: {name: _bad(info)}} if section else {key: _bad(info)})
+    with pytest.raises(ParameterError) as exc:
+        tune.parse_tune_spec(spec, BASE, source="t.toml")
+    assert str(exc.value) == f"t.toml: {key}: {rule_text(info)}, got {shown(_bad(info))}"
+
+
+def test_the_duration_rule_is_one():
+    assert options.RULES_OF["duration"] is DURATION is _infos(BatchOptions)["duration"]
+    assert tune.SPEC_KEYS["duration"] is DURATION
+    assert {options.RULES_OF[k] for k in ("min_phase_margin", "min_gain_margin", "delay_samples",
+                                          "max_modes")} == set(CHECK_CRITERIA.values())
