@@ -44,8 +44,8 @@ import numpy as np
 from flexdesign.batch import SIMULATION_COLUMNS, BatchOptions, BatchResult, run_batch
 from flexdesign.defaults import DELAY_SAMPLES, DURATION_S
 from flexdesign.design import design_summary
-from flexdesign.errors import ParameterError
 from flexdesign.params import ParameterSet
+from flexdesign.schema import FieldInfo, check
 from flexdesign.study import StudyFolder
 from flexdesign.uncertainty import UncertaintySpec
 
@@ -137,9 +137,8 @@ class LinearVerdicts:
     lag_margin: bool = True
 
     def __post_init__(self) -> None:
-        if self.modes not in CHECK_MODES:
-            raise ParameterError(f"check modes: must be one of {', '.join(CHECK_MODES)}, "
-                                 f"got {self.modes!r}")
+        check("check modes", FieldInfo("", "N of the check", "choice", choices=CHECK_MODES),
+              self.modes)
 
     @property
     def columns(self) -> tuple[tuple[str, str, str], ...]:

@@ -13,7 +13,8 @@ import math
 from dataclasses import dataclass
 
 from flexdesign.defaults import DELAY_SAMPLES, MAX_CHECK_MODES
-from flexdesign.params import MAX_MODES, ParameterSet
+from flexdesign.params import ParameterSet
+from flexdesign.schema import CHECK_CRITERIA, check
 
 from .errors import AnalysisInputError
 from .linearize import discretise, linearise
@@ -70,10 +71,7 @@ def spillover(params: ParameterSet, *, max_modes: int = MAX_CHECK_MODES, point: 
               delay_samples: int = DELAY_SAMPLES,
               controller: str | None = None) -> tuple[SpilloverRow, ...]:
     """Closed-loop stability and least-damped pole for N = 1 .. ``max_modes`` (module docstring)."""
-    if isinstance(max_modes, bool) or not isinstance(max_modes, int) \
-            or not 1 <= max_modes <= MAX_MODES:
-        raise AnalysisInputError(f"max_modes: must be an integer in 1..{MAX_MODES}, "
-                                 f"got {max_modes!r}")
+    check("max_modes", CHECK_CRITERIA["max_modes"], max_modes, error=AnalysisInputError)
     rows = []
     for n in range(1, max_modes + 1):
         model = linearise(params, point=point, modes=n, controller=controller)

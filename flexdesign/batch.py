@@ -122,6 +122,10 @@ _DESIGN = ("design", "str", "", "BatchOptions.design 'nominal': 'nominal' when t
            "values were designed on its nominal parameter set and held fixed, 'own' when its law "
            "has none")
 _RUN = ("run", "int", "1", "run index")
+#: The rules of a backend's workers and of its kind (``--workers``, ``--backend``).
+_WORKERS = FieldInfo("", "parallel workers", "count")
+_BACKEND = FieldInfo("", "a Dask cluster or a local process pool", "choice",
+                     choices=("dask", "processes"))
 
 
 class Evaluator(Protocol):
@@ -427,8 +431,7 @@ class ProcessBackend(SerialBackend):
     """
 
     def __init__(self, workers: int, *, restarts: int = 3) -> None:
-        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise ParameterError(f"workers: must be an integer >= 1, got {workers!r}")
+        check("workers", _WORKERS, workers)
         self.workers = workers
         self.restarts = restarts
         self.description = f"{workers} local processes"
@@ -541,8 +544,7 @@ class DaskBackend(SerialBackend):
             raise ParameterError("dask backend: give either workers or a scheduler address")
         self.cluster = None
         if address is None:
-            if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-                raise ParameterError(f"workers: must be an integer >= 1, got {workers!r}")
+            check("workers", _WORKERS, workers)
             # the workers' statistical profiler (a stack sample every 10 ms) and a system monitor
             # twice a second cost 10-20 % of a compiled loop's throughput on two cores; a study's
             # workers need neither (measured with benchmarks/batch.py)
@@ -601,8 +603,7 @@ def make_backend(*, workers: int | None = None, scheduler: str | None = None,
     if backend is not None:
         if workers is None:
             raise ParameterError(f"--backend {backend}: needs --workers N")
-        if backend not in ("dask", "processes"):
-            raise ParameterError(f"--backend: must be dask or processes, got {backend!r}")
+        check("--backend", _BACKEND, backend)
         dask = backend == "dask"
     if scheduler is not None:
         return DaskBackend(address=scheduler)
