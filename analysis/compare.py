@@ -44,7 +44,8 @@ from flexdesign.defaults import DURATION_S
 from flexdesign.errors import SimulationDiverged
 from flexdesign.experiment import run_law
 from flexdesign.params import ParameterSet, read_toml
-from flexdesign.shaping import SHAPERS
+from flexdesign.schema import check
+from flexdesign.shaping import SHAPER, SHAPERS
 from flexdesign.study import StudyFolder
 
 from .check import check_stability
@@ -88,9 +89,7 @@ def _item(base: ParameterSet, text: str, *, shaper: str | None,
     if plus and not kind:
         raise AnalysisInputError(f"--laws: {text!r}: give a shaper after '+' "
                                  f"({', '.join(SHAPERS[1:])})")
-    if kind not in SHAPERS:
-        raise AnalysisInputError(f"--laws: {text!r}: shaper {kind!r} is not one of "
-                                 f"{', '.join(SHAPERS)}")
+    check(f"--laws: {text!r}: shaper", SHAPER, kind, error=AnalysisInputError)
     if spec.endswith(".toml"):
         path = Path(spec) if Path(spec).is_absolute() else Path(base_dir or Path.cwd()) / spec
         table = read_toml(path, what="--laws", error=AnalysisInputError).get("controller", {})

@@ -34,12 +34,15 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .errors import ParameterError
+from .schema import FieldInfo, check
 
-__all__ = ["SHAPERS", "EI_TOLERANCE", "IMPULSES", "Shaper", "shaper", "residual_vibration",
+__all__ = ["SHAPERS", "SHAPER", "EI_TOLERANCE", "IMPULSES", "Shaper", "shaper", "residual_vibration",
            "sensitivity"]
 
 #: Shaper kinds (``[trajectory] shaper``).
 SHAPERS = ("none", "zv", "zvd", "ei")
+#: The rule of a shaper's kind (``trajectory.shaper``, ``--shaper``, ``--laws LAW+SHAPER``).
+SHAPER = FieldInfo("", "input shaper of the reference", "choice", choices=SHAPERS)
 #: Residual-vibration tolerance of the EI shaper at its design frequency (the customary 5 %).
 EI_TOLERANCE = 0.05
 #: Impulses of each kind.
@@ -127,8 +130,7 @@ def shaper(kind: str, frequency_hz: float = math.nan, damping: float = math.nan)
     ParameterError
         An unknown kind, or a frequency that is not > 0 / a damping outside [0, 1).
     """
-    if kind not in SHAPERS:
-        raise ParameterError(f"trajectory.shaper: {kind!r} is not one of {', '.join(SHAPERS)}")
+    check("trajectory.shaper", SHAPER, kind)
     if kind == "none":
         return Shaper("none", math.nan, math.nan, (1.0,), (0.0,))
     if not (isinstance(frequency_hz, int | float) and math.isfinite(frequency_hz)

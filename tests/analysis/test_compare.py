@@ -40,7 +40,7 @@ def test_items_take_the_law_and_keys_but_keep_the_base_plant():
 
 @pytest.mark.parametrize("laws, message", [
     ([], "give at least one law"),
-    (["pd_strain+zz"], "shaper 'zz' is not one of"),
+    (["pd_strain+zz"], "shaper: must be one of none, zv, zvd, ei, got 'zz'"),
     (["pd_strain", "pd_strain"], "pd_strain given twice"),
     (["nowhere.toml"], "cannot read"),
 ])
@@ -87,7 +87,7 @@ def test_the_command_writes_the_table_and_refuses_bad_options(tmp_path, capsys):
     assert (out / "compare.md").read_text() in text
     for argv, message in ((["--laws", "pd_strain,,lqg"], "--laws: must be a comma-separated"),
                           (["--runs", "5"], "--runs, --seed: draw the uncertainty runs"),
-                          (["--laws", "pd_strain+xx"], "shaper 'xx' is not one of")):
+                          (["--laws", "pd_strain+xx"], "shaper: must be one of none, zv, zvd, ei, got 'xx'")):
         assert main(["compare", *argv, "--out", str(tmp_path / "bad")]) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())

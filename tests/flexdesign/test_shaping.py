@@ -58,7 +58,7 @@ def test_ei_undamped_closed_form_and_damped_against_the_published_fit():
 
 
 def test_bad_shaper_settings_are_refused():
-    with pytest.raises(ParameterError, match="trajectory.shaper: 'zz' is not one of"):
+    with pytest.raises(ParameterError, match="trajectory.shaper: must be one of none, zv, zvd, ei, got 'zz'"):
         shaper("zz", 1.0, 0.0)
     with pytest.raises(ParameterError, match="shaper_frequency_hz: must be > 0"):
         shaper("zv", math.nan, 0.1)
