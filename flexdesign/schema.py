@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -43,7 +43,6 @@ __all__ = [
     "rule_text",
     "check",
     "check_value",
-    "check_table",
     "from_text",
     "shown",
     "did_you_mean",
@@ -244,19 +243,6 @@ def check_value(section: str, name: str, info: FieldInfo, value: Any, *,
                 error: type[ParameterError] = ParameterError) -> Any:
     """:func:`check` of key ``name`` of table ``section`` (the message names ``section.name``)."""
     return check(f"{section}.{name}", info, value, error=error)
-
-
-def check_table(where: str, table: Mapping[str, FieldInfo], values: Mapping[str, Any], *,
-                error: type[ParameterError] = ParameterError) -> dict[str, Any]:
-    """:func:`check` of every key of ``values`` against ``table`` (``where``: the prefix of the
-    keys' names, e.g. ``"tune.toml: constraints."``); an unknown key is an error with the closest
-    known one."""
-    out = {}
-    for key, value in values.items():
-        if key not in table:
-            raise error(f"{where}{key}: unknown key{did_you_mean(key, table)}")
-        out[key] = check(f"{where}{key}", table[key], value, error=error)
-    return out
 
 
 def from_text(info: FieldInfo, text: str) -> Any:
