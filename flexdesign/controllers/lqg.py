@@ -108,7 +108,6 @@ from functools import lru_cache
 from typing import Any
 
 import casadi as ca
-import control as ct
 import numpy as np
 import scipy.signal
 from threadpoolctl import threadpool_limits
@@ -440,6 +439,8 @@ def _solve(key: tuple, a_c, b_c, c_meas, c_tip, names, values) -> LqgDesign:
         raise LawError("law 'lqg': the Kalman filter needs measurement noise on both signals "
                        "(controller.noise_theta_scale, controller.noise_w0pp_scale > 0, "
                        "sensors.encoder_resolution and sensors.strain_noise_std > 0)")
+    import control as ct  # here: python-control costs ~1 s of imports to every law's loading
+
     try:
         k, _, e_reg = ct.dlqr(a_z, b_z[:, None], q, r)
         ell, p, e_est = ct.dlqe(a, g, c_meas, q_n, r_n)
