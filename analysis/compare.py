@@ -38,11 +38,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from flexdesign.defaults import DURATION_S
 from flexdesign.errors import SimulationDiverged
 from flexdesign.experiment import run_law
+from flexdesign.metrics import METRICS, Metric, worst_values
 from flexdesign.params import ParameterSet, read_toml
 from flexdesign.shaping import SHAPERS
 from flexdesign.study import StudyFolder
@@ -126,9 +125,33 @@ def compare_items(base: ParameterSet, laws: Sequence[str], *, shaper: str | None
     return items
 
 
-def _worst(values) -> float | None:
-    known = [v for v in values if v is not None]
-    return max(known) if known else None
+#: The order of the compared metrics' groups (:attr:`flexdesign.metrics.Metric.group`); a group
+#: not named here comes last.
+_GROUP_ORDER = ("tracking", "tip", "voltage")
+#: How compare.md shows a value of each unit: (scale, unit shown, significant digits); other
+#: units as they are, 4 digits.
+_UNITS = {"rad": (1.0, "rad", 4), "m": (1e3, "mm", 3), "s": (1.0, "s", 3), "V": (1.0, "V", 3)}
+
+
+def _compared() -> list[Metric]:
+    """The metrics with a column in compare.md, their groups in :data:`_GROUP_ORDER`."""
+    shown = [m for m in METRICS.values() if m.compare_label is not None]
+
+    def rank(m: Metric) -> int:
+        return _GROUP_ORDER.index(m.group) if m.group in _GROUP_ORDER else len(_GROUP_ORDER)
+
+    return sorted(shown, key=rank)
+
+
+def _shown(metric: Metric) -> tuple[float, str, int]:
+    return _UNITS.get(metric.unit, (1.0, metric.unit, 4))
+
+
+def _cell(metric: Metric, value: float | None) -> str:
+    if value is None:
+        return metric.unknown
+    scale, _, digits = _shown(metric)
+    return _fmt(value, scale, digits)
 
 
 def _sampled_margins(check) -> dict[str, float | None]:
@@ -144,22 +167,10 @@ def _sampled_margins(check) -> dict[str, float | None]:
             "sampled_dm_s": smallest("delay_margin_s")}
 
 
-def _row(item: CompareItem, run, metrics: dict, check, robust: dict | None) -> dict[str, Any]:
-    m = metrics
-    u = run["u"]
-    h = item.params.sensors.period
+def _row(item: CompareItem, run, check, robust: dict | None) -> dict[str, Any]:
     row: dict[str, Any] = {
         "label": item.label, "law": item.params.controller.law, "shaper": item.shaper,
-        "dwell_error_max_rad": _worst(m["dwell_error_max_rad"]),
-        "move_error_max_rad": _worst(m["move_error_max_rad"]),
-        "tip_error_max_rad": _worst(m["tip_error_max_rad"]["moves"]
-                                    + m["tip_error_max_rad"]["dwells"]),
-        "tip_deflection_max_m": _worst(m["tip_deflection_max_m"]),
-        "tip_residual_vibration_m": _worst(m["tip_residual_vibration_m"]),
-        "tip_settling_time_s": None if None in m["tip_settling_time_s"]
-        else _worst(m["tip_settling_time_s"]),
-        "u_peak_V": float(np.max(np.abs(u))), "control_rms_V": m["control_rms_V"],
-        "control_hf_rms_V": m["control_hf_rms_V"], "u_squared_integral_V2s": float(np.sum(u**2) * h),
+        **worst_values(run, item.params, tuple(_compared())),
         "check_passed": check.passed, "check_modes": check.modes_used,
         "check_converged": check.converged, **_sampled_margins(check),
     }
@@ -249,7 +260,7 @@ def run_compare(base: ParameterSet, items: Sequence[CompareItem], *, duration: f
                              shaper_source=item.shaper.get("source", "configured"))
         except SimulationDiverged as exc:
             raise AnalysisInputError(f"{item.label}: the nominal run diverged ({exc})") from None
-        (label, run), = result.runs.items()
+        (run,) = result.runs.values()
         runs[item.label] = run
         check = check_stability(item.params, min_phase_margin_deg=crit.min_phase_margin_deg,
                                 min_gain_margin_db=crit.min_gain_margin_db,
@@ -268,7 +279,7 @@ def run_compare(base: ParameterSet, items: Sequence[CompareItem], *, duration: f
             robust = study.report
             say(f"{item.label}: {study.batch.chunks_computed} chunk(s) computed, "
                 f"{study.batch.chunks_reused} reused")
-        rows.append(_row(item, run, result.metrics["controllers"][label], check, robust))
+        rows.append(_row(item, run, check, robust))
     info = None if uncertainty is None else {"runs": uncertainty.runs, "seed": uncertainty.seed,
                                              "spec": uncertainty.as_dict()}
     return CompareResult(items=tuple(items), rows=tuple(rows), runs=runs,
@@ -290,21 +301,16 @@ def _prob(p: dict | None) -> str:
 
 def compare_markdown(result: CompareResult) -> str:
     """The comparison as a Markdown table (``compare.md``)."""
-    head = ["law", "dwell e max [rad]", "move e max [rad]", "tip e max [rad]", "tip w move [mm]",
-            "tip residual [mm]", "tip settles [s]", "u peak [V]", "u RMS [V]", "u >50 Hz [V]",
-            "int u^2 [V^2 s]", "GM [dB]", "PM [deg]", "DM [ms]", "check"]
+    metrics = _compared()
+    head = ["law", *(f"{m.compare_label} [{_shown(m)[1]}]" for m in metrics), "GM [dB]",
+            "PM [deg]", "DM [ms]", "check"]
     uncertain = result.uncertainty is not None
     if uncertain:
         head += ["P(check fails) [95 %]", "P(unstable) [95 %]"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in result.rows:
-        cells = [r["label"], _fmt(r["dwell_error_max_rad"]), _fmt(r["move_error_max_rad"]),
-                 _fmt(r["tip_error_max_rad"]), _fmt(r["tip_deflection_max_m"], 1e3, 3),
-                 _fmt(r["tip_residual_vibration_m"], 1e3, 3),
-                 "not settled" if r["tip_settling_time_s"] is None
-                 else _fmt(r["tip_settling_time_s"], 1, 3),
-                 _fmt(r["u_peak_V"], 1, 3), _fmt(r["control_rms_V"], 1, 3),
-                 _fmt(r["control_hf_rms_V"], 1, 3), _fmt(r["u_squared_integral_V2s"], 1, 4),
+        cells = [r["label"],
+                 *(_cell(m, r[m.name]) for m in metrics),
                  _fmt(r["sampled_gm_db"], 1, 4), _fmt(r["sampled_pm_deg"], 1, 4),
                  _fmt(r["sampled_dm_s"], 1e3, 3),
                  ("pass" if r["check_passed"] else "FAIL") + f" (N = {r['check_modes']})"]

@@ -41,10 +41,11 @@ from typing import Any
 
 import numpy as np
 
-from flexdesign.batch import SIMULATION_COLUMNS, BatchOptions, BatchResult, run_batch
+from flexdesign.batch import BatchOptions, BatchResult, run_batch
 from flexdesign.defaults import DELAY_SAMPLES, DURATION_S
 from flexdesign.design import design_summary
 from flexdesign.errors import ParameterError
+from flexdesign.metrics import table_metrics
 from flexdesign.params import ParameterSet
 from flexdesign.study import StudyFolder
 from flexdesign.uncertainty import UncertaintySpec
@@ -91,7 +92,11 @@ RANKING_METHOD = ("regional sensitivity analysis: distance between the parameter
                   "spearman = rank correlation with the failure indicator (numbers only)")
 #: Failure criteria (columns of :func:`failure_flags`), the first the one that counts.
 _CRITERIA = ("failed", "check_failed", "unstable", "diverged")
-_METRICS = tuple(c[0] for c in SIMULATION_COLUMNS if c[1] == "float" and c[0] != "diverged_time_s")
+
+
+def _metric_names() -> list[str]:
+    """The batch table's metric columns (:func:`flexdesign.metrics.table_metrics`)."""
+    return [m.name for m in table_metrics()]
 
 
 def check_verdicts(params: ParameterSet, *, min_phase_margin_deg: float, min_gain_margin_db: float,
@@ -265,7 +270,7 @@ def summarise(table, keys: Sequence[str]) -> dict[str, Any]:
     out["failure_definition"] = ("failed = the linear check fails or the simulation diverges"
                                  if "check_failed" in flags else "failed = the simulation diverges")
     quantiles = {}
-    for name in [n for n in _METRICS if n in table.column_names] + [
+    for name in [n for n in _metric_names() if n in table.column_names] + [
             n for n in table.column_names if n.endswith(("_gm_db", "_pm_deg", "_dm_s", "_lm_s"))]:
         x = _column(table, name).astype(float)[ok]
         x = x[np.isfinite(x)]
@@ -513,7 +518,7 @@ def metric_histograms_plot(table):
     """Histogram of each simulation metric (diverged runs have none)."""
     import matplotlib.pyplot as plt
 
-    names = [n for n in _METRICS if n in table.column_names]
+    names = [n for n in _metric_names() if n in table.column_names]
     cols = 3
     rows = max(1, -(-len(names) // cols))
     fig, axes = plt.subplots(rows, cols, figsize=(12, 2.6 * rows), squeeze=False)

@@ -54,8 +54,8 @@ The tuning spec (TOML, :func:`load_tune_spec`; the built-in default is ``analysi
     low = 0.7
     high = 1.3
 
-The metrics are the batch engine's (:data:`flexdesign.batch.SIMULATION_COLUMNS`, the definitions of
-:func:`flexdesign.metrics.controller_metrics`): :data:`METRICS`.
+The metrics are the batch engine's columns that :data:`flexdesign.metrics.METRICS` declares tunable
+(:func:`flexdesign.metrics.tunable_names`, with their units there).
 
 Method
 ------
@@ -124,11 +124,12 @@ from typing import Any
 
 import numpy as np
 
-from flexdesign.batch import SIMULATION_COLUMNS, BatchOptions, run_batch
+from flexdesign.batch import BatchOptions, run_batch
 from flexdesign.controllers import get_law, law_for
 from flexdesign.defaults import DELAY_SAMPLES, DURATION_S, MAX_CHECK_MODES, TUNE_MIN_POPULATION
 from flexdesign.design import design_summary
 from flexdesign.errors import CalibrationError, ParameterError
+from flexdesign.metrics import METRICS, tunable_names
 from flexdesign.params import MAX_MODES, RENAMED_KEYS, ParameterSet, key_info, load_preset, read_toml
 from flexdesign.schema import did_you_mean
 from flexdesign.study import Progress, StudyFolder, fingerprint
@@ -140,7 +141,6 @@ from .linearize import POINTS
 from .robustness import LOOPS, LinearVerdicts
 
 __all__ = [
-    "METRICS",
     "METHOD",
     "DesignVariable",
     "MetricLimit",
@@ -160,12 +160,10 @@ __all__ = [
     "pareto_plot",
 ]
 
-#: Metrics an objective or a limit can use (columns of the batch engine's table).
-METRICS: tuple[str, ...] = ("dwell_error_max_rad", "dwell_error_final_rad", "move_error_max_rad",
-                            "control_hf_rms_V", "control_rms_V", "u_peak_V", "tip_error_max_rad",
-                            "tip_deflection_max_m", "tip_residual_vibration_m",
-                            "tip_settling_time_s")
-_UNITS = {c[0]: c[2] for c in SIMULATION_COLUMNS}
+def _unit(metric: str) -> str:
+    return METRICS[metric].unit
+
+
 #: The search method (the only one).
 METHOD = "cma-es"
 #: What the runs' laws are designed on (module docstring, Design basis).
@@ -289,7 +287,7 @@ class MetricLimit:
 
     def describe(self) -> str:
         """E.g. ``<= 0.01 rad`` or ``<= 1 x start``."""
-        parts = [] if self.max is None else [f"<= {self.max:g} {_UNITS[self.metric]}"]
+        parts = [] if self.max is None else [f"<= {self.max:g} {_unit(self.metric)}"]
         if self.max_relative is not None:
             parts.append(f"<= {self.max_relative:g} x start")
         where = "" if self.scenarios == "all" else " (nominal plant only)"
@@ -518,9 +516,10 @@ def _metric_table(data: Any, source: str, key: str, *, positive: bool) -> dict[s
         raise _fail(source, key, "expected a table of metric = number")
     out = {}
     for name, value in data.items():
-        if name not in METRICS:
-            raise _fail(source, f"{key}.{name}", f"unknown metric{did_you_mean(name, METRICS)}; the "
-                        f"metrics are {', '.join(METRICS)}")
+        names = tunable_names()
+        if name not in names:
+            raise _fail(source, f"{key}.{name}", f"unknown metric{did_you_mean(name, names)}; the "
+                        f"metrics are {', '.join(names)}")
         out[name] = _number(source, f"{key}.{name}", value, low=0.0, strict=positive)
     return out
 
@@ -548,8 +547,8 @@ def _limits(data: Any, source: str) -> tuple[MetricLimit, ...]:
     out = []
     for name, table in data.items():
         key = f"constraints.metrics.{name}"
-        if name not in METRICS:
-            raise _fail(source, key, f"unknown metric{did_you_mean(name, METRICS)}")
+        if name not in tunable_names():
+            raise _fail(source, key, f"unknown metric{did_you_mean(name, tunable_names())}")
         if not isinstance(table, Mapping) or not ({"max", "max_relative"} & set(table)):
             raise _fail(source, key, "needs max and/or max_relative")
         extra = sorted(set(table) - {"max", "max_relative", "scenarios"})
@@ -804,7 +803,7 @@ def violation(row: Mapping[str, Any], spec: TuneSpec, reference: Mapping[str, An
         bound, value = lim.bound(ref), _finite(row[lim.metric])
         if value is not None and value > bound:
             v += value / bound - 1
-            why.append(f"{lim.metric} {value:.4g} > {bound:.4g} {_UNITS[lim.metric]}")
+            why.append(f"{lim.metric} {value:.4g} > {bound:.4g} {_unit(lim.metric)}")
     return v, why
 
 
@@ -822,7 +821,7 @@ def _objective_value(metrics: Mapping[str, float | None], spec: TuneSpec,
 def _record(row: Mapping[str, Any], scenario: int, spec: TuneSpec, scales: Mapping[str, float],
             reference: Mapping[str, Any] | None) -> dict[str, Any]:
     """What the tuner keeps of one run: metrics, check figures, objective term, violation."""
-    metrics = {m: _finite(row.get(m)) for m in METRICS}
+    metrics = {m: _finite(row.get(m)) for m in tunable_names()}
     loops = {f"{p}_{lp}": {f: (row[f"{p}_{lp}_{f}"] if f == "stable"
                                else _finite(row[f"{p}_{lp}_{f}"])) for f in _CHECK_FIELDS}
              for p in POINTS for lp in LOOPS}
@@ -855,7 +854,7 @@ def _candidate(index: int, generation: int, values: Mapping[str, Any],
         if len(records) == n_scenarios else None
     fitness = objective if tier == 0 else _TIER_OFFSET[tier] + v
     worst = {m: max((r["metrics"][m] for r in records if r["metrics"][m] is not None),
-                    default=None) for m in METRICS}
+                    default=None) for m in tunable_names()}
     return {"index": index, "generation": generation, "values": dict(values), "tier": tier,
             "feasible": tier == 0, "fitness": fitness, "objective": objective, "violation": v,
             "scenarios_evaluated": len(records), "worst": worst, "records": records}
@@ -894,9 +893,9 @@ def _evaluate(base: ParameterSet, spec: TuneSpec, candidates: list[dict[str, Any
     n = len(scenarios)
     if start is None:
         rows = _rows(base, [dict(s) for s in scenarios], spec, backend)
-        nominal = {m: _finite(rows[0].get(m)) for m in METRICS}
+        nominal = {m: _finite(rows[0].get(m)) for m in tunable_names()}
         scales = _scales(spec, nominal)
-        records = [_record(r, i, spec, scales, {m: _finite(r.get(m)) for m in METRICS})
+        records = [_record(r, i, spec, scales, {m: _finite(r.get(m)) for m in tunable_names()})
                    for i, r in enumerate(rows)]
         values = {v.key: v.start for v in spec.variables}
         return [_candidate(0, 0, values, records, n, spec)], n

@@ -5,8 +5,8 @@ mapping of overrides per run (flat keys as in configs, ``{"plant.F_C": 5.2, "lin
 and returns a table with one row per run, in run order:
 
 - the overrides (one column per key, named by the key);
-- the sampled nonlinear simulation's figures (:data:`SIMULATION_COLUMNS`; the definitions of
-  :func:`flexdesign.metrics.controller_metrics`), or ``diverged`` with the time and the signal
+- the sampled nonlinear simulation's figures (:func:`simulation_columns`; the metrics of
+  :data:`flexdesign.metrics.METRICS`), or ``diverged`` with the time and the signal
   of :class:`~flexdesign.errors.SimulationDiverged` and NaN figures;
 - the columns of any *evaluators*: picklable callables ``evaluator(params) -> mapping`` that declare
   their columns (``evaluator.columns``: ``(name, kind, unit)`` with kind float/bool/int/str).  This
@@ -66,19 +66,18 @@ from .closedloop import (
     sampled_loop,
     structure_key,
 )
-from .controllers import BUILT_IN_ESTIMATES, law_for
+from .controllers import law_for
 from .defaults import DURATION_S
 from .design import DESIGNS, run_design
 from .errors import CalibrationError, ParameterError, SimulationDiverged
 from .files import write_atomic, write_json
-from .metrics import controller_metrics
+from .metrics import table_metrics, table_values
 from .params import ParameterSet, key_info
 from .simulate import SimulationResult, compiled_loop
 from .study import Progress, chunk_size, fingerprint, read_state
 from .uncertainty import nest_overrides
 
 __all__ = [
-    "SIMULATION_COLUMNS",
     "TIMING_COLUMNS",
     "Evaluator",
     "BatchOptions",
@@ -89,31 +88,30 @@ __all__ = [
     "make_backend",
     "run_batch",
     "run_metrics",
+    "simulation_columns",
     "tables_identical",
 ]
 
-#: Columns of the simulation part of a row: (name, kind, unit, description).
-SIMULATION_COLUMNS: tuple[tuple[str, str, str, str], ...] = (
+#: The columns of a run's simulation before its metrics: (name, kind, unit, description).
+_RUN_STATE_COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("substeps", "int", "1", "RK4 sub-steps per sample used for the run"),
     ("diverged", "bool", "", "the simulation diverged (NaN/inf or beyond simulate.BOUNDS)"),
     ("diverged_time_s", "float", "s", "time of the first bad sample (NaN: did not diverge)"),
     ("diverged_signal", "str", "", "signal found bad first ('' : did not diverge)"),
-    ("dwell_error_max_rad", "float", "rad", "max |e| over all dwells"),
-    ("dwell_error_final_rad", "float", "rad", "max over the dwells of |e| at the dwell's end"),
-    ("move_error_max_rad", "float", "rad", "max |e| over all moves"),
-    ("u_peak_V", "float", "V", "max |u|"),
-    ("control_rms_V", "float", "V", "RMS of u"),
-    ("control_hf_rms_V", "float", "V", "RMS of the part of u above 50 Hz"),
-    ("curvature_dwell_max", "float", "1/m", "max |w''(x_g)| over the dwells"),
-    ("tip_error_max_rad", "float", "rad", "max |theta + w(l)/l - theta_d| over moves and dwells"),
-    ("tip_deflection_max_m", "float", "m", "max |w(l)| over the moves"),
-    ("tip_residual_vibration_m", "float", "m",
-     "max |w(l)| over the dwells, from 0.2 s after each move"),
-    ("tip_settling_time_s", "float", "s", "longest time after a move until |w(l)| stays within "
-     "1 mm (a dwell's length when it does not settle in it)"),
-) + tuple((f"{name}_hat_final", "float", unit,
-           f"final estimate of {name} (the paper's law; NaN for laws without it)")
-          for name, unit in BUILT_IN_ESTIMATES)
+)
+
+
+def simulation_columns() -> tuple[tuple[str, str, str, str], ...]:
+    """Columns of the simulation part of a row: (name, kind, unit, description).
+
+    How the run went (sub-steps, divergence), then the metrics of the batch table
+    (:func:`flexdesign.metrics.table_metrics`: the figures of :data:`flexdesign.metrics.METRICS`
+    and the final estimates the built-in laws report), read from the registry at each call.
+    """
+    return _RUN_STATE_COLUMNS + tuple((m.name, "float", m.unit, m.description)
+                                      for m in table_metrics())
+
+
 #: Per-run timings, s (kept out of the table: :attr:`BatchResult.timings`).
 TIMING_COLUMNS = ("time_params_s", "time_simulation_s", "time_metrics_s", "time_evaluators_s")
 _ERROR = ("error", "str", "", "why the run could not be evaluated ('' : it could)")
@@ -225,45 +223,15 @@ def _prepared_loop(params: ParameterSet, options: BatchOptions) -> tuple:
 
 def run_metrics(t: np.ndarray, signals: np.ndarray, params: ParameterSet,
                 controller: str | None = None) -> dict[str, float]:
-    """Figures of one run (signals array as :meth:`CompiledLoop.run` returns it).
-
-    The definitions are :func:`flexdesign.metrics.controller_metrics` (worst value over the
-    dwells/moves), plus the peak voltage.
-    """
+    """The metric columns of one run (signals array as :meth:`CompiledLoop.run` returns it):
+    :func:`flexdesign.metrics.table_values` of the run."""
     law = law_for(params, controller)
     table = loop_signals(law)
     run = SimulationResult(t=t, signals={v.name: signals[:, i] for i, v in enumerate(table)},
                            controller=law.name, mode="sampled", wall_time_s=0.0,
                            compile_time_s=0.0, units={v.name: v.unit for v in table},
                            estimates=law.reported_estimates)
-    m = controller_metrics(run, params)
-
-    def worst(values: list[float | None]) -> float:
-        known = [v for v in values if v is not None]
-        return max(known) if known else math.nan
-
-    seg_dwell = params.trajectory.t_f - params.trajectory.t_m
-    settling = [seg_dwell if v is None else v for v in m["tip_settling_time_s"]]
-
-    out = {
-        "dwell_error_max_rad": worst(m["dwell_error_max_rad"]),
-        "dwell_error_final_rad": worst(m["dwell_error_final_rad"]),
-        "move_error_max_rad": worst(m["move_error_max_rad"]),
-        "u_peak_V": float(np.max(np.abs(run["u"]))),
-        "control_rms_V": m["control_rms_V"],
-        "control_hf_rms_V": m["control_hf_rms_V"],
-        "curvature_dwell_max": math.nan if m["curvature_dwell_max"] is None
-        else m["curvature_dwell_max"],
-        "tip_error_max_rad": worst(m["tip_error_max_rad"]["moves"]
-                                   + m["tip_error_max_rad"]["dwells"]),
-        "tip_deflection_max_m": worst(m["tip_deflection_max_m"]),
-        "tip_residual_vibration_m": worst(m["tip_residual_vibration_m"]),
-        "tip_settling_time_s": worst(settling),
-    }
-    for name, value in m["final_estimates"].items():
-        if name in dict(BUILT_IN_ESTIMATES):  # a column of the table
-            out[f"{name}_hat_final"] = math.nan if value is None else value
-    return out
+    return table_values(run, params)
 
 
 def _simulate_run(params: ParameterSet, options: BatchOptions,
@@ -650,7 +618,7 @@ def _schema_spec(base: ParameterSet, overrides: Sequence[Mapping[str, Any]], opt
     if options.design == "nominal":
         spec.append(_DESIGN[:3])
     if options.simulate:
-        spec += [c[:3] for c in SIMULATION_COLUMNS]
+        spec += [c[:3] for c in simulation_columns()]
     for ev in evaluators:
         spec += [tuple(c) for c in ev.columns]
     spec.append(_ERROR[:3])

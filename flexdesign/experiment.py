@@ -32,9 +32,11 @@ from .defaults import DURATION_S
 from .errors import ParameterError
 from .files import write_atomic, write_json
 from .metrics import (
+    METRICS,
     TIP_RESIDUAL_DELAY_S,
     TIP_SETTLING_BAND_M,
     TRUNCATION_FIGURES,
+    Metric,
     controller_metrics,
     high_frequency_rms,
     tip_angle,
@@ -102,30 +104,32 @@ class ExperimentResult:
         return "\n".join(lines)
 
 
+#: How the summary shows a value of each unit: (scale, unit shown, decimals); other units as
+#: they are, 4 significant digits.
+_SUMMARY_UNITS: dict[str, tuple[float, str, int]] = {
+    "rad": (1.0, "rad", 4), "V": (1.0, "V", 3), "1/m": (1.0, "1/m", 4), "m": (1e3, "mm", 2),
+    "s": (1.0, "s", 3)}
+
+
+def _summary_cell(metric: Metric, value: object) -> str:
+    """A metric's worst value as the summary shows it ("-": no move or dwell to measure)."""
+    if isinstance(value, list) and not value:
+        return "-"
+    worst = metric.worst(value)
+    if worst is None:
+        return metric.unknown
+    if metric.unit not in _SUMMARY_UNITS:
+        return f"{worst:.4g} {metric.unit}"
+    scale, unit, digits = _SUMMARY_UNITS[metric.unit]
+    return f"{scale * worst:.{digits}f} {unit}"
+
+
 def _comparison_table(metrics: dict) -> str:
-    def worst(values: list[float], unit: str) -> str:
-        return f"{max(values):.4f} {unit}" if values else "-"
-
-    def worst_mm(values: list) -> str:
-        known = [v for v in values if v is not None]
-        return f"{1e3 * max(known):.2f} mm" if known else "-"
-
-    def settle(values: list) -> str:
-        if not values:
-            return "-"
-        return "not settled" if None in values else f"{max(values):.3f} s"
-
-    rows = [("controller", "dwell |e| max", "dwell |e| end", "move |e| max", "u rms", "u >50Hz rms",
-             "dwell |w''0|", "tip |e| max", "tip |w| move", "tip residual", "tip settles")]
-    for name, m in metrics["controllers"].items():
-        curv = m["curvature_dwell_max"]
-        tip = m["tip_error_max_rad"]
-        rows.append((name, worst(m["dwell_error_max_rad"], "rad"),
-                     worst(m["dwell_error_final_rad"], "rad"), worst(m["move_error_max_rad"], "rad"),
-                     f"{m['control_rms_V']:.3f} V", f"{m['control_hf_rms_V']:.3f} V",
-                     "-" if curv is None else f"{curv:.4f} 1/m",
-                     worst(tip["moves"] + tip["dwells"], "rad"), worst_mm(m["tip_deflection_max_m"]),
-                     worst_mm(m["tip_residual_vibration_m"]), settle(m["tip_settling_time_s"])))
+    """One row per controller, one column per reported metric with a label (worst values)."""
+    shown = [m for m in METRICS.values() if m.reported and m.label is not None]
+    rows = [("controller", *(m.label for m in shown))]
+    for name, values in metrics["controllers"].items():
+        rows.append((name, *(_summary_cell(m, values[m.name]) for m in shown)))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))

@@ -11,7 +11,7 @@ import pytest
 from flexdesign.analysis.compare import compare_items, run_compare, write_compare
 from flexdesign.analysis.robustness import LinearVerdicts, run_robustness
 from flexdesign.analysis.tune import parse_tune_spec, run_tune
-from flexdesign.batch import SIMULATION_COLUMNS, run_metrics, tables_identical
+from flexdesign.batch import run_metrics, simulation_columns, tables_identical
 from flexdesign.cli import main
 from flexdesign.design import nominal_design
 from flexdesign.params import load_params
@@ -77,7 +77,7 @@ def test_the_optimistic_study_designs_each_draw_on_its_own_plant(study):
     for overrides, row in zip(SPEC.runs_overrides(), own.batch.table.to_pylist(), strict=True):
         ref = _metrics(LQG.with_overrides(nest_overrides(overrides)), None)
         assert all(_equal(row[k], v) for k, v in ref.items())
-    sims = [c[0] for c in SIMULATION_COLUMNS if c[1] == "float"]
+    sims = [c[0] for c in simulation_columns() if c[1] == "float"]
     assert not tables_identical(own.batch.table.select(sims), result.batch.table.select(sims))
 
 

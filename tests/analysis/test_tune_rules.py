@@ -11,12 +11,12 @@ import pytest
 from flexdesign.analysis.linearize import POINTS
 from flexdesign.analysis.robustness import LOOPS
 from flexdesign.analysis.tune import (
-    METRICS,
     _candidate,
     default_tune_spec,
     parse_tune_spec,
     violation,
 )
+from flexdesign.metrics import tunable_names
 from flexdesign.params import load_preset
 
 BASE = load_preset()
@@ -160,7 +160,7 @@ def test_the_delay_constraint_is_the_one_the_check_is_run_with():
 
 def _records(*violations, objectives=None):
     objectives = objectives or [1.0] * len(violations)
-    return [{"violation": v, "objective": o, "metrics": dict.fromkeys(METRICS, 1.0)}
+    return [{"violation": v, "objective": o, "metrics": dict.fromkeys(tunable_names(), 1.0)}
             for v, o in zip(violations, objectives, strict=True)]
 
 
