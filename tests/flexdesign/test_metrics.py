@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -80,7 +81,7 @@ def test_a_metric_added_to_the_registry_appears_in_every_output(monkeypatch):
 
 
 def test_a_metric_left_out_of_the_table_is_not_a_column_nor_tunable(monkeypatch):
-    monkeypatch.setitem(METRICS, U_MEAN.name, Metric(**{**U_MEAN.__dict__, "tabled": False}))
+    monkeypatch.setitem(METRICS, U_MEAN.name, replace(U_MEAN, tabled=False))
     assert "u_mean_V" not in [c[0] for c in simulation_columns()]
     assert "u_mean_V" not in tunable_names()
 
