@@ -66,6 +66,24 @@ def wheel_site(wheel, tmp_path_factory) -> Path:
     return wheelhouse.unpack(wheel, tmp_path_factory.mktemp("site"))
 
 
+@pytest.fixture
+def interrupted_study(monkeypatch):
+    """A study interrupted (Ctrl-C) at its second chunk: the batch engine's ``run_chunk`` patched;
+    yields the real one (to restore before a resume) and the start of each chunk called."""
+    import flexdesign.batch
+
+    real, calls = flexdesign.batch.run_chunk, []
+
+    def interrupted_at_the_second_chunk(task):
+        calls.append(task.start)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(task)
+
+    monkeypatch.setattr(flexdesign.batch, "run_chunk", interrupted_at_the_second_chunk)
+    return real, calls
+
+
 def allowed_skips(path: Path = ALLOWED_SKIPS) -> list[str]:
     """The patterns of ``allowed_skips.txt`` whose environment marker holds here."""
     out = []

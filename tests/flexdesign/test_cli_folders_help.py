@@ -334,19 +334,11 @@ def test_a_failed_tune_leaks_no_warnings_and_plots_what_it_has(tmp_path, monkeyp
 # -- compare resumes ---------------------------------------------------------------------------------
 
 @pytest.mark.slow
-def test_compare_resumes_like_the_other_studies(tmp_path, monkeypatch, capsys):
+def test_compare_resumes_like_the_other_studies(tmp_path, monkeypatch, capsys, interrupted_study):
     spec = tmp_path / "spec.toml"
     spec.write_text(SPEC)
     out = tmp_path / "cmp"
-    real, calls = flexdesign.batch.run_chunk, []
-
-    def interrupted_at_the_second_chunk(task):
-        calls.append(task.start)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real(task)
-
-    monkeypatch.setattr(flexdesign.batch, "run_chunk", interrupted_at_the_second_chunk)
+    real, calls = interrupted_study
     argv = ["compare", "--laws", "pd_strain", "--uncertainty", str(spec), "--duration", "0.5"]
     assert main([*argv, "--out", str(out)]) == 130
     err = capsys.readouterr().err

@@ -100,19 +100,12 @@ def test_a_failed_scheduler_connection_leaves_nothing_behind(tmp_path, capsys, m
     assert not out.exists()   # no study.json that --resume would then take for a study
 
 
-def test_ctrl_c_prints_the_line_that_resumes_the_study(tmp_path, capsys, monkeypatch):
+def test_ctrl_c_prints_the_line_that_resumes_the_study(tmp_path, capsys, monkeypatch,
+                                                       interrupted_study):
     spec = tmp_path / "spec.toml"
     spec.write_text(SPEC)
     out = tmp_path / "study"
-    real, calls = flexdesign.batch.run_chunk, []
-
-    def interrupted_at_the_second_chunk(task):
-        calls.append(task.start)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real(task)
-
-    monkeypatch.setattr(flexdesign.batch, "run_chunk", interrupted_at_the_second_chunk)
+    real, calls = interrupted_study
     argv = ["robustness", "--uncertainty", str(spec), "--duration", "0.5", "--no-linear",
             "--chunk-size", "2", "--out", str(out)]
     assert main(argv) == 130
