@@ -79,13 +79,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import partial
 
 import casadi as ca
 import control as ct
 import numpy as np
 import scipy.linalg
 
+from flexdesign.cache import LruCache, memoize
 from flexdesign.closedloop import controller_system, law_structure, parameter_values, plant_jacobians
 from flexdesign.controllers import PointContext, law_config, law_for
 from flexdesign.errors import ParameterError
@@ -294,7 +295,9 @@ class _Functions:
 
 
 #: Model functions by structure (:func:`_structure`); every number is a parameter of them.
-_FUNCTIONS: dict[tuple, _Functions] = {}
+_FUNCTIONS: LruCache[_Functions] = LruCache(
+    "analysis.linearize.functions", maxsize=32,
+    holds="the plant's and controller's systems and Jacobian functions by _structure")
 
 
 def _structure(params: ParameterSet, modes: int | None, controller: str | None = None) -> tuple:
@@ -308,9 +311,12 @@ def _structure(params: ParameterSet, modes: int | None, controller: str | None =
 def _functions(params: ParameterSet, modes: int | None, controller: str | None) -> _Functions:
     """The Jacobian functions of the structure of ``params``, built on first use and reused for
     every parameter set of that structure (the values come from :func:`_parameter_vectors`)."""
-    key = _last_of(_structure, params, modes, controller=controller)
-    if key in _FUNCTIONS:
-        return _FUNCTIONS[key]
+    return _FUNCTIONS.get(_last_of(_structure, params, modes, controller=controller),
+                          partial(_build_functions, params, modes, controller))
+
+
+def _build_functions(params: ParameterSet, modes: int | None, controller: str | None) -> _Functions:
+    """Build the :class:`_Functions` of the structure of ``params`` (:func:`_functions`)."""
     plant = build_plant(params, modes=modes)
     jac = plant_jacobians(params, plant)  # the Jacobians a law's design model is evaluated from
     ps, pj = jac.system, jac.function
@@ -326,15 +332,13 @@ def _functions(params: ParameterSet, modes: int | None, controller: str | None) 
     hold = ca.Function("hold", [ps.x, ps.u, ps.p], [acc, ca.jacobian(acc, ps.u[0])])
     extra = ps.ode[2 * n + 2:nm]
     bristles = ca.Function("bristles", [ps.x, ps.p], [extra, ca.jacobian(extra, ps.x[2 * n + 2:nm])])
-    if len(_FUNCTIONS) >= 32:
-        _FUNCTIONS.pop(next(iter(_FUNCTIONS)))
-    _FUNCTIONS[key] = _Functions(n, ps, cs, pj, cj, hold, bristles, law_for(params, controller),
-                                 plant)
-    return _FUNCTIONS[key]
+    return _Functions(n, ps, cs, pj, cj, hold, bristles, law_for(params, controller), plant)
 
 
-#: The last result of each function memoised by :func:`_last_of`.
-_LAST: dict[str, tuple] = {}
+#: The last result of each function memoised by :func:`_last_of` (a few functions: one entry each).
+_LAST: LruCache[tuple] = LruCache(
+    "analysis.linearize.last", maxsize=8,
+    holds="(parameter set, arguments, result) of the last call of a function, by its name")
 
 
 def _last_of(fun, params: ParameterSet, modes: int | None, **options):
@@ -342,13 +346,13 @@ def _last_of(fun, params: ParameterSet, modes: int | None, **options):
     (immutable) parameter set object, N and options: the check linearises both operating points
     of one parameter set in a row.  The entry holds a reference to ``params``, so its identity
     cannot be reused by another."""
-    key = fun.__name__
+    key = (fun.__name__,)
     args = (modes, tuple(sorted(options.items())))
-    hit = _LAST.get(key)
+    hit = _LAST.peek(key)
     if hit is not None and hit[0] is params and hit[1] == args:
         return hit[2]
     value = fun(params, modes=modes, **options)
-    _LAST[key] = (params, args, value)
+    _LAST.put(key, (params, args, value))
     return value
 
 
@@ -649,7 +653,8 @@ def linearise(params: ParameterSet, *, point: str = "dwell", controller: str | N
     return LinearModel(loop=loop, closed_loop=closed, **common)
 
 
-@lru_cache(maxsize=8)
+@memoize("analysis.linearize.sensor_functions", maxsize=8,
+         holds="the sensors' Jacobian function by (estimator, period, sensor parameter names)")
 def _sensor_function(estimator: str, period: float, names: tuple[str, ...]) -> ca.Function:
     """Jacobians of ``measure`` in (state, [theta, theta_dot, w0pp, w0pp_dot, n_theta, n_w0pp]),
     built once per estimator and period with the sensor constants as a parameter vector."""

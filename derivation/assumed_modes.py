@@ -21,10 +21,10 @@ Also derived: for clamped eigenmodes, :math:`EI\phi_i''(0) = \omega_i^2 c_i` and
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import sympy as sp
 
+from flexdesign.cache import memoize
 from flexdesign.derivation.beam import (
     EI,
     J_h,
@@ -113,7 +113,8 @@ def _integral_quadratic(integrand: sp.Expr, variables: tuple[sp.Symbol, ...]) ->
     return total
 
 
-@lru_cache(maxsize=8)
+@memoize("derivation.assumed_modes.derive_assumed_modes", maxsize=8,  # a constant table: derived once per n
+         holds="the assumed-modes model by its number of functions n")
 def derive_assumed_modes(n: int) -> AssumedModesModel:
     r"""Derive the assumed-modes model with ``n`` admissible functions.
 
@@ -215,7 +216,8 @@ class ModalIdentities:
     stiffness_residual: sp.Expr
 
 
-@lru_cache(maxsize=1)
+@memoize("derivation.assumed_modes.clamped_modal_identities", maxsize=1,  # a constant table: derived once
+         holds="the clamped modal identities: one ModalIdentities")
 def clamped_modal_identities() -> ModalIdentities:
     r"""Derive :math:`EI\phi_i''(0) = \omega_i^2 c_i` and :math:`K_{ij} = \omega_j^2 M_{ij}`.
 

@@ -59,6 +59,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from .cache import LruCache
 from .closedloop import (
     law_state_variables,
     loop_signals,
@@ -208,19 +209,22 @@ class BatchResult:
 # -- one run -------------------------------------------------------------------------------------
 
 _KIND_DEFAULT = {"float": math.nan, "bool": None, "int": None, "str": ""}
-_loops: dict[tuple, tuple] = {}
+_LOOPS: LruCache[tuple] = LruCache(
+    "batch.prepared_loops", maxsize=16,
+    holds="(loop, runner, parameter names, start state) of a run by structure_key")
 
 
 def _prepared_loop(params: ParameterSet, options: BatchOptions) -> tuple:
     """(loop, runner, parameter names, start state) of a run's structure, built once per process."""
     key = structure_key(params, controller=options.controller, substeps=options.substeps)
-    if key not in _loops:
+
+    def build() -> tuple:
         loop = sampled_loop(params, controller=options.controller, substeps=key[-1])
         n = max(1, int(round(options.duration / loop.period)))
         runner = compiled_loop(loop, chunk=min(1000, n))
         start = np.array([v.value for v in loop.states])
-        _loops[key] = (loop, runner, tuple(v.name for v in loop.parameters), start)
-    return _loops[key]
+        return loop, runner, tuple(v.name for v in loop.parameters), start
+    return _LOOPS.get(key, build)
 
 
 def run_metrics(t: np.ndarray, signals: np.ndarray, params: ParameterSet,

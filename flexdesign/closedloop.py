@@ -42,6 +42,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from .cache import LruCache
 from .controllers import DesignContext, Inputs, Law, Outputs, law_config, law_for
 from .controllers.base import DesignModel, column, provide_design_context
 from .errors import ParameterError
@@ -73,6 +74,7 @@ __all__ = [
     "plant_system",
     "PlantJacobians",
     "plant_jacobians",
+    "plant_jacobians_key",
     "dwell_model",
     "design_context",
     "controller_system",
@@ -210,22 +212,27 @@ class PlantJacobians:
 
 
 #: Plant Jacobians by plant structure and parameter names (every number is a parameter of them).
-_PLANT_JACOBIANS: dict[tuple, PlantJacobians] = {}
+_PLANT_JACOBIANS: LruCache[PlantJacobians] = LruCache(
+    "closedloop.plant_jacobians", maxsize=32,
+    holds="PlantJacobians (the plant system and its Jacobian function) by plant_jacobians_key")
+
+
+def plant_jacobians_key(plant: Plant) -> tuple:
+    """What fixes the plant's Jacobian functions: :attr:`~flexdesign.plant.Plant.structure` and
+    the names of its parameters (the key of :func:`plant_jacobians`)."""
+    return (*plant.structure, tuple(name for name, _ in plant.nominal))
 
 
 def plant_jacobians(params: ParameterSet, plant: Plant) -> PlantJacobians:
     """The plant system of ``plant`` and its Jacobians, built once per structure and reused for
     every parameter set of that structure (the values are the function's parameter vector)."""
-    key = (*plant.structure, tuple(name for name, _ in plant.nominal))
-    if key not in _PLANT_JACOBIANS:
+    def build() -> PlantJacobians:
         ps = plant_system(params, plant=plant)
         f = ca.Function("plant_jac", [ps.x, ps.u, ps.p],
                         [ps.ode, ps.output, ca.jacobian(ps.ode, ps.x), ca.jacobian(ps.ode, ps.u),
                          ca.jacobian(ps.output, ps.x), ca.jacobian(ps.output, ps.u)])
-        if len(_PLANT_JACOBIANS) >= 32:
-            _PLANT_JACOBIANS.pop(next(iter(_PLANT_JACOBIANS)))
-        _PLANT_JACOBIANS[key] = PlantJacobians(ps, f)
-    return _PLANT_JACOBIANS[key]
+        return PlantJacobians(ps, f)
+    return _PLANT_JACOBIANS.get(plant_jacobians_key(plant), build)
 
 
 def dwell_model(params: ParameterSet, *, modes: int, outputs: Sequence[str],
@@ -766,7 +773,10 @@ def parameter_values(params: ParameterSet, *, modes: int | None = None,
     return {v.name: float(v.value) for v in p_table + sensor_parameter_variables(params)}
 
 
-_LOOPS: dict[tuple, tuple[ca.Function, ca.Function, SampledParts]] = {}
+#: The sampled loops' functions (step, init, parts) by :func:`structure_key`.
+_LOOPS: LruCache[tuple[ca.Function, ca.Function, SampledParts]] = LruCache(
+    "closedloop.loops", maxsize=16,
+    holds="(step, init, parts) CasADi functions of one sample of the digital loop by structure_key")
 
 
 def sampled_loop(params: ParameterSet, *, controller: str | None = None,
@@ -811,11 +821,9 @@ def sampled_loop(params: ParameterSet, *, controller: str | None = None,
     xs_table = sensor_state_variables() + rng_table + tuple(
         Variable(f"x_u_delay_{j + 1}", "V", f"control voltage computed {j + 1} samples ago", 0.0)
         for j in range(delay))
-    if key not in _LOOPS:
-        _LOOPS[key] = _build_sampled(plant, law, params, xp_table, xc_table, xs_table, p_table,
-                                     ideal=ideal, estimator=sp.velocity_estimator, delay=delay,
-                                     period=sp.period, substeps=n_sub)
-    step, init, parts = _LOOPS[key]
+    step, init, parts = _LOOPS.get(key, partial(
+        _build_sampled, plant, law, params, xp_table, xc_table, xs_table, p_table, ideal=ideal,
+        estimator=sp.velocity_estimator, delay=delay, period=sp.period, substeps=n_sub))
     return SampledLoop(step=step, init=init, states=xp_table + xc_table + xs_table,
                        parameters=p_table, n_plant=len(xp_table), n_controller=len(xc_table),
                        n_sensor=len(sensor_state_variables()), n_rng=len(rng_table),

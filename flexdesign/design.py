@@ -33,6 +33,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from .cache import LruCache
 from .closedloop import design_context
 from .controllers import law_config, law_for
 from .errors import ParameterError
@@ -86,7 +87,9 @@ def nominal_design(params: ParameterSet, *, controller: str | None = None) -> di
     return out
 
 
-_CACHE: dict[tuple, dict[str, float]] = {}
+_DESIGNS: LruCache[dict[str, float]] = LruCache(
+    "design.run_designs", maxsize=64,
+    holds="a run's nominal design (designed values by key) by (base set, law, controller overrides)")
 
 
 def run_design(base: ParameterSet, overrides: Mapping[str, Any], *,
@@ -95,11 +98,8 @@ def run_design(base: ParameterSet, overrides: Mapping[str, Any], *,
     for each base set, law and set of controller overrides (a design is a function of them)."""
     own = tuple(sorted((k, v) for k, v in overrides.items() if k.startswith(_CONTROLLER)))
     key = (base, controller, own)
-    if key not in _CACHE:
-        if len(_CACHE) >= 64:
-            _CACHE.pop(next(iter(_CACHE)))
-        _CACHE[key] = nominal_design(nominal_parameters(base, dict(own)), controller=controller)
-    return dict(_CACHE[key])
+    return dict(_DESIGNS.get(key, lambda: nominal_design(nominal_parameters(base, dict(own)),
+                                                         controller=controller)))
 
 
 def design_summary(base: ParameterSet, *, design: str = "nominal",

@@ -52,7 +52,6 @@ are derived parameters that :func:`build_plant` computes from the calibration, p
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import lru_cache
 from math import isfinite, isinf, pi
 
 import casadi as ca
@@ -60,6 +59,7 @@ import numpy as np
 
 from . import friction as fr
 from .beam import Calibration, ModalShapes, calibrate, eigenvalues, evaluate_mode, modal_shapes
+from .cache import memoize
 from .errors import CalibrationError, ParameterError
 from .params import (
     MAX_MODES,
@@ -332,7 +332,8 @@ def link_calibration(params: ParameterSet) -> Calibration:
     return cal
 
 
-@lru_cache(maxsize=256)
+@memoize("plant.calibrations", maxsize=256,
+         holds="a link's Calibration by its numbers (E, density, thickness, f_1, f_2, ...)")
 def _calibration(E: float, density: float, thickness: float, f_1: float, f_2: float,
                  length: float, tip_mass: float, EI: float, J_p: float,
                  calibrated: bool) -> Calibration:
@@ -347,7 +348,7 @@ def _calibration(E: float, density: float, thickness: float, f_1: float, f_2: fl
                        frequencies_hz=(float(f[0]), float(f[1])))
 
 
-@lru_cache(maxsize=256)
+@memoize("plant.mode_shapes", maxsize=256, holds="ModalShapes by (N, mu, eta)")
 def _shapes(n: int, mu: float, eta: float) -> ModalShapes:
     return modal_shapes(n, mu=mu, eta=eta)
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from .cache import LruCache
 from .closedloop import SampledLoop, closed_loop_system, sampled_loop
 from .compile import compile_function
 from .controllers import law_for
@@ -37,7 +38,9 @@ __all__ = ["SimulationResult", "CompiledLoop", "compiled_loop", "simulate", "sim
 BOUNDS: dict[str, float] = {"theta": 1e3, "theta_dot": 1e4, "u": 1e6, "w0pp": 1e3, "s": 1e5}
 
 _CHUNK = 1000
-_compiled: dict[tuple, ca.Function] = {}
+_COMPILED: LruCache[ca.Function] = LruCache(
+    "simulate.chunk_functions", maxsize=16,
+    holds="the compiled loop over a chunk of samples by (structure_key, chunk)")
 
 
 @dataclass(frozen=True)
@@ -105,8 +108,7 @@ def _chunk_function(loop: SampledLoop, chunk: int) -> ca.Function:
     mapped input: broadcasting p to every sample would cost more than the model itself.  Only the
     last state is returned.
     """
-    key = (loop.key, chunk)
-    if key not in _compiled:
+    def build() -> ca.Function:
         x = ca.SX.sym("X", loop.step.size1_in(0))
         p = ca.SX.sym("p", loop.step.size1_in(2))
         t_k = ca.SX.sym("t_k")
@@ -117,9 +119,9 @@ def _chunk_function(loop: SampledLoop, chunk: int) -> ca.Function:
         t_row = ca.MX.sym("t_k", 1, chunk)
         xs, sigs = acc(xp0, t_row)
         wrapped = ca.Function(f"chunk{chunk}", [xp0, t_row], [xs[:, -1], sigs])
-        _compiled[key] = compile_function(wrapped, what=f"the simulation loop of {loop.law.name}, "
-                                                        f"N = {len(loop.plant.shapes.lam)}")
-    return _compiled[key]
+        return compile_function(wrapped, what=f"the simulation loop of {loop.law.name}, "
+                                              f"N = {len(loop.plant.shapes.lam)}")
+    return _COMPILED.get((loop.key, chunk), build)
 
 
 class CompiledLoop:
@@ -221,15 +223,14 @@ class CompiledLoop:
         return t_all[:n], out[:n]
 
 
-_runners: dict[tuple, CompiledLoop] = {}
+_RUNNERS: LruCache[CompiledLoop] = LruCache(
+    "simulate.runners", maxsize=16,
+    holds="CompiledLoop (compiled chunk function and its numpy buffers) by (structure_key, chunk)")
 
 
 def compiled_loop(loop: SampledLoop, *, chunk: int = _CHUNK) -> CompiledLoop:
     """The :class:`CompiledLoop` of a loop's structure (one per structure and process, reused)."""
-    key = (loop.key, chunk)
-    if key not in _runners:
-        _runners[key] = CompiledLoop(loop, chunk=chunk)
-    runner = _runners[key]
+    runner = _RUNNERS.get((loop.key, chunk), lambda: CompiledLoop(loop, chunk=chunk))
     runner.loop = loop  # same structure, this parameter set's tables
     return runner
 

@@ -26,6 +26,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from ..cache import LruCache
 from ..errors import ParameterError
 from ..schema import check_value, did_you_mean
 from .adaptive import VARIANTS, AdaptiveLaw
@@ -59,7 +60,9 @@ BUILT_IN_ESTIMATES: tuple[tuple[str, str], ...] = _union(
 
 _MODULE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
 _CLASS = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-_cache: dict[tuple, Law] = {}
+_LAWS: LruCache[Law] = LruCache(
+    "controllers.loader.laws", maxsize=32,
+    holds="a law loaded and checked, by _law_key (its spec, and its file's mtime and size)")
 
 
 def _bad(spec: Any, why: str) -> ParameterError:
@@ -145,16 +148,7 @@ def get_law(spec: str) -> Law:
     LawError
         The file or module cannot be loaded, or the law fails :func:`check_law`.
     """
-    if spec in LAWS:
-        key: tuple = (spec,)
-    else:
-        target = spec.rpartition(":")[0]
-        try:
-            stat = Path(target).stat() if target.endswith(".py") else None
-        except OSError:
-            stat = None
-        key = (spec, stat and stat.st_mtime_ns, stat and stat.st_size)
-    if key not in _cache:
+    def build() -> Law:
         if spec in LAWS:
             law, source = LAWS[spec](), ""
         else:
@@ -165,8 +159,21 @@ def get_law(spec: str) -> Law:
                 raise LawError(f"{source}: creating {cls.__name__}() raised "
                                f"{type(exc).__name__}: {exc}") from None
         check_law(law, source=source)
-        _cache[key] = law
-    return _cache[key]
+        return law
+    return _LAWS.get(_law_key(spec), build)
+
+
+def _law_key(spec: str) -> tuple:
+    """What fixes the law of a normalised spec: the spec, and for a file its modification time
+    and size (an edited file is loaded again)."""
+    if spec in LAWS:
+        return (spec,)
+    target = spec.rpartition(":")[0]
+    try:
+        stat = Path(target).stat() if target.endswith(".py") else None
+    except OSError:
+        stat = None
+    return (spec, stat and stat.st_mtime_ns, stat and stat.st_size)
 
 
 def _flatten(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

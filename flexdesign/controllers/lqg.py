@@ -104,7 +104,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -113,6 +112,7 @@ import numpy as np
 import scipy.signal
 from threadpoolctl import threadpool_limits
 
+from ..cache import LruCache, memoize
 from ..schema import MAX_MODES
 from .base import DesignContext, Inputs, Law, LawError, Outputs, Parameter, PointContext, Signal, State
 
@@ -194,7 +194,8 @@ def _layout(config: Mapping[str, Any]) -> tuple[int, int, bool]:
     return n, 2 * n + 2, bool(config["design_delay"])
 
 
-@lru_cache(maxsize=16)
+@memoize("controllers.lqg.designed_tables", maxsize=2 * MAX_MODES,  # a constant table per (n, delay)
+         holds="the designed parameters of a design of n modes, by (n, delay)")
 def _designed_table(n: int, delay: bool) -> tuple[Parameter, ...]:
     """The designed parameters of a design of n modes: model, gains, reference, tip row."""
     states = _state_units(n)
@@ -392,19 +393,18 @@ def lqg_design(context: DesignContext | ParameterSet, config: Mapping[str, Any])
     return _design(key, a_c, b_c, c_meas, c_tip, names, values)
 
 
-_DESIGNS: dict[tuple, LqgDesign] = {}
+_DESIGNS: LruCache[LqgDesign] = LruCache(
+    "controllers.lqg.designs", maxsize=64,
+    holds="LqgDesign by (N_design, delay, period, config, sensor noise, design model's values)")
 
 
 def _design(key: tuple, a_c, b_c, c_meas, c_tip, names, values) -> LqgDesign:
-    if key not in _DESIGNS:
+    def build() -> LqgDesign:
         # single-threaded BLAS: the matrices are small, and idle OpenBLAS threads were measured
         # to make a design 7 times slower on a loaded two-core machine (111 ms against 15 ms)
         with threadpool_limits(limits=1):
-            design = _solve(key, a_c, b_c, c_meas, c_tip, names, values)
-        if len(_DESIGNS) >= 64:
-            _DESIGNS.pop(next(iter(_DESIGNS)))
-        _DESIGNS[key] = design
-    return _DESIGNS[key]
+            return _solve(key, a_c, b_c, c_meas, c_tip, names, values)
+    return _DESIGNS.get(key, build)
 
 
 def _solve(key: tuple, a_c, b_c, c_meas, c_tip, names, values) -> LqgDesign:

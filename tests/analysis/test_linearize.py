@@ -272,17 +272,17 @@ def test_parameter_sets_that_differ_in_numbers_share_the_model_functions():
 
     linearise(PARAMS)
     discretise(linearise(PARAMS), delay_samples=1)
-    built, sensors = len(lin._FUNCTIONS), lin._sensor_function.cache_info().currsize
+    built, sensors = len(lin._FUNCTIONS), len(lin._sensor_function.cache)
     other = PARAMS.with_overrides({"controller": {"k_m": 0.3, "gamma_1": 0.05},
                                    "plant": {"J_h": 0.31, "J_p": 1e-4, "zeta": 0.02},
                                    "link": {"f_1": 2.7, "f_2": 38.0},
                                    "sensors": {"velocity_cutoff": 150.0, "encoder_ppr": 1000}})
     warm = discretise(linearise(other), delay_samples=1)
     assert len(lin._FUNCTIONS) == built
-    assert lin._sensor_function.cache_info().currsize == sensors
+    assert len(lin._sensor_function.cache) == sensors
     # and the values really are the other set's: the same as a cold build of it
     lin._FUNCTIONS.clear()
-    lin._sensor_function.cache_clear()
+    lin._sensor_function.cache.clear()
     cold = discretise(linearise(other), delay_samples=1)
     for name in "ABCD":
         np.testing.assert_array_equal(np.asarray(getattr(warm.closed_loop, name)),
