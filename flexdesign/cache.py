@@ -51,7 +51,7 @@ V = TypeVar("V")
 #: The registry itself, by name.  Weak: a cache that nothing holds any more (one made inside a
 #: function, a test's) leaves it; the module-level caches live as long as their modules.
 _REGISTRY: weakref.WeakValueDictionary[str, LruCache[Any]] = weakref.WeakValueDictionary()
-_MISSING = object()
+_MISSING, _UNHASHABLE = object(), object()
 
 
 @dataclass(frozen=True)
@@ -112,6 +112,7 @@ class LruCache(Generic[V]):
         _REGISTRY[name] = self
 
     def _checked(self, key: Any) -> tuple:
+        """``key`` if it is a hashable tuple, else TypeError naming the cache and the rule."""
         if not isinstance(key, tuple):
             raise TypeError(f"cache {self.name}: a key must be a tuple (built by the concept's "
                             f"key function), got {type(key).__name__}")
@@ -125,14 +126,21 @@ class LruCache(Generic[V]):
     def get(self, key: tuple, build: Callable[[], V]) -> V:
         """The entry of ``key``, built by ``build()`` on a miss (and kept, evicting the least
         recently used entry past :attr:`maxsize`); a hit returns the same object."""
-        key = self._checked(key)
+        if not isinstance(key, tuple):
+            self._checked(key)
         with self._lock:
-            value = self._entries.get(key, _MISSING)
-            if value is not _MISSING:
-                self._entries.move_to_end(key)
-                self.hits += 1
-                return value
-            self.misses += 1
+            try:
+                value = self._entries.get(key, _MISSING)
+            except TypeError:  # unhashable: said by _checked, outside the lock
+                value = _UNHASHABLE
+            else:
+                if value is not _MISSING:
+                    self._entries.move_to_end(key)
+                    self.hits += 1
+                    return value
+                self.misses += 1
+        if value is _UNHASHABLE:
+            self._checked(key)
         value = build()
         self.put(key, value)
         return value
