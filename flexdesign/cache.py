@@ -11,16 +11,18 @@ The policy
 - **Keyed by what.** An explicit key: a hashable tuple built by one function per concept, never a
   tuple assembled by hand at the call site.  The loops use
   :func:`flexdesign.closedloop.structure_key`, the plant's Jacobians
-  :attr:`flexdesign.plant.Plant.structure`, the linear model's functions
-  :func:`flexdesign.analysis.linearize` ``._structure``; a function memoised with
+  :func:`flexdesign.closedloop.plant_jacobians_key` (:attr:`flexdesign.plant.Plant.structure`
+  and the parameter names), the linear model's functions ``flexdesign.analysis.linearize.
+  _structure``, a law its spec (``controllers.loader._law_key``); a function memoised with
   :func:`memoize` is keyed by its arguments.  A key that is not a hashable tuple is refused
   (``TypeError`` naming the cache and the rule).
 - **Bounded.** Every cache has a maximum number of entries (``maxsize``, stated where the cache
   is made and listed by :func:`caches`); past it, the least recently used entry is evicted.  A
   study of 10 000 runs with drawn structures (N, the friction model, the velocity estimator, the
-  computation delay, ...) must not grow memory without limit: a loop of N = 8 holds megabytes of
-  CasADi expressions, and an unbounded cache keeps every structure ever drawn.  The bounds are
-  well above the structures one study uses at a time, so its repeated runs still hit.
+  computation delay, ...) must not grow memory without limit: a structure's loop and linear
+  model hold 0.1 to 2 MB (N = 1 to 12, measured), and an unbounded cache keeps every structure
+  ever drawn.  The bounds are well above the structures one study uses at a time, so its
+  repeated runs still hit.
 - **Listed and cleared.** :func:`caches` lists every cache (name, what it holds, bound, current
   size, hits and misses); :func:`clear_caches` empties them all (tests).
 
