@@ -21,10 +21,10 @@ Also derived: for clamped eigenmodes, :math:`EI\phi_i''(0) = \omega_i^2 c_i` and
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import sympy as sp
 
-from flexdesign.cache import memoize
 from flexdesign.derivation.beam import (
     EI,
     J_h,
@@ -113,8 +113,7 @@ def _integral_quadratic(integrand: sp.Expr, variables: tuple[sp.Symbol, ...]) ->
     return total
 
 
-@memoize("derivation.assumed_modes.derive_assumed_modes", maxsize=8,  # a constant table: derived once per n
-         holds="the assumed-modes model by its number of functions n")
+@lru_cache(maxsize=8)  # a constant table, derived per n (theory: no flexdesign.cache)
 def derive_assumed_modes(n: int) -> AssumedModesModel:
     r"""Derive the assumed-modes model with ``n`` admissible functions.
 
@@ -216,8 +215,7 @@ class ModalIdentities:
     stiffness_residual: sp.Expr
 
 
-@memoize("derivation.assumed_modes.clamped_modal_identities", maxsize=1,  # a constant table: derived once
-         holds="the clamped modal identities: one ModalIdentities")
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def clamped_modal_identities() -> ModalIdentities:
     r"""Derive :math:`EI\phi_i''(0) = \omega_i^2 c_i` and :math:`K_{ij} = \omega_j^2 M_{ij}`.
 

@@ -28,11 +28,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import mpmath
 import sympy as sp
 
-from flexdesign.cache import memoize
 from flexdesign.derivation.calculus import (
     boundary_symbol,
     evaluate_at,
@@ -180,8 +180,7 @@ class EnergyRateDerivation:
     boundary_terms_corrected: sp.Expr
 
 
-@memoize("derivation.beam.derive_link_energy_rate", maxsize=1,  # a constant table: derived once
-         holds="the link's energy rate from (11): one EnergyRateDerivation")
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def derive_link_energy_rate() -> EnergyRateDerivation:
     r"""Derive :math:`\dot E_L` from (11) with (1), (3) and find the tip conditions giving (13).
 
@@ -441,8 +440,7 @@ def _basis() -> tuple[sp.Expr, ...]:
     return (sp.cosh(lam * xi), sp.sinh(lam * xi), sp.cos(lam * xi), sp.sin(lam * xi))
 
 
-@memoize("derivation.beam.clamped_frequency_equation", maxsize=1,  # a constant table: derived once
-         holds="the clamped frequency equation: one FrequencyEquation")
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def clamped_frequency_equation() -> FrequencyEquation:
     r"""Frequency equation of the link clamped at the hub, with payload :math:`M_p, J_p`.
 
@@ -482,8 +480,7 @@ def clamped_frequency_equation() -> FrequencyEquation:
     )
 
 
-@memoize("derivation.beam.free_hub_frequency_equation", maxsize=1,  # a constant table: derived once
-         holds="the free-hub frequency equation: one FrequencyEquation")
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def free_hub_frequency_equation() -> FrequencyEquation:
     r"""Frequency equation of the link on a free (pinned, unactuated) hub of inertia :math:`J_h`.
 
@@ -545,8 +542,7 @@ class ModeShape:
     lam: sp.Symbol
 
 
-@memoize("derivation.beam.clamped_mode_shape", maxsize=1,  # a constant table: derived once
-         holds="the clamped link's mode shape: one ModeShape")
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def clamped_mode_shape() -> ModeShape:
     r"""Mode shape of the clamped link with payload, valid at roots of the clamped equation.
 
@@ -734,8 +730,7 @@ class ModeOrthogonality:
     bracket: sp.Expr
 
 
-@memoize("derivation.beam.clamped_mode_orthogonality", maxsize=1,  # a constant table: derived once
-         holds="the clamped modes' orthogonality proof: one ModeOrthogonality")
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def clamped_mode_orthogonality() -> ModeOrthogonality:
     r"""Prove :math:`\langle\phi_i,\phi_j\rangle_M = 0` for clamped modes with
     :math:`\omega_i \ne \omega_j`.

@@ -19,10 +19,10 @@ and the region where the bound on :math:`\dot V` is positive is computed.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import sympy as sp
 
-from flexdesign.cache import memoize
 from flexdesign.derivation.calculus import is_zero, time_signals_as_symbols
 from flexdesign.derivation.errors import DerivationError
 from flexdesign.derivation.result import FAILS, CheckResult, verdict
@@ -133,8 +133,7 @@ class ControllerSignals:
     friction: sp.Expr
 
 
-@memoize("derivation.controller.controller_signals", maxsize=1,  # a constant table: derived once
-         holds="the signals of (14)-(21): one ControllerSignals")
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def controller_signals() -> ControllerSignals:
     """Build the signals of (14)-(21).
 
@@ -222,8 +221,7 @@ def derive_lyapunov_rate(smoothed_regressor: bool = False) -> LyapunovRate:
     return _lyapunov_rate(bool(smoothed_regressor))
 
 
-@memoize("derivation.controller._lyapunov_rate", maxsize=2,  # constant: derived once per flag
-         holds="the Lyapunov rate by whether the regressor is smoothed")
+@lru_cache(maxsize=2)  # a constant table, derived per flag (theory: no flexdesign.cache)
 def _lyapunov_rate(smoothed_regressor: bool) -> LyapunovRate:
     c = controller_signals()
     y_a = sp.Matrix([c.theta_r_ddot, -W, *(S_smooth if smoothed_regressor else S)])
@@ -552,8 +550,7 @@ class PositiveRegion:
     dwell_limit: sp.Expr
 
 
-@memoize("derivation.controller.bound_positive_region", maxsize=1,  # a constant table: derived once
-         holds="where the bound (36) is positive: one PositiveRegion")
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def bound_positive_region() -> PositiveRegion:
     """Compute where the bound (36) (and the exact dV/dt) is positive."""
     c = controller_signals()

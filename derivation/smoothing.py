@@ -13,11 +13,11 @@ constant.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import mpmath
 import sympy as sp
 
-from flexdesign.cache import memoize
 from flexdesign.derivation.calculus import is_zero
 from flexdesign.derivation.controller import (
     S,
@@ -86,8 +86,7 @@ class SmoothingBound:
     limit_at_infinity: sp.Expr
 
 
-@memoize("derivation.smoothing.smoothing_bound", maxsize=1,  # a constant table: derived once
-         holds="the sharp constant of (37): one SmoothingBound")
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def smoothing_bound() -> SmoothingBound:
     """Derive the sharp constant of (37).
 
@@ -223,8 +222,7 @@ def _lambert_simplify(expr: sp.Expr) -> sp.Expr:
     return sp.simplify(expr.replace(lambda e: isinstance(e, sp.exp), rule))
 
 
-@memoize("derivation.smoothing._bound_39", maxsize=1,  # a constant table: derived once
-         holds="the worst case of (39) and its counterexample: one tuple")
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def _bound_39() -> tuple[sp.Expr, sp.Expr, sp.Expr]:
     """sup over s of |s||eps| - K_r s tanh(s/gamma1) at K_r = |eps| (worst case), and a
     counterexample value to the printed (39)."""

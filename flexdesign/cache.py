@@ -6,8 +6,7 @@ The policy
   set of that structure: the loops' CasADi functions, the compiled loops and their runners, the
   plant's and the controller's Jacobian functions, the laws loaded from files.  Besides those, a
   few results that are functions of numbers alone and that a study asks for again and again (link
-  calibrations, mode shapes, LQG designs, a study's nominal design), and the derivations of the
-  theory (constant tables: one entry per argument, computed once).
+  calibrations, mode shapes, LQG designs, a study's nominal design).
 - **Keyed by what.** An explicit key: a hashable tuple built by one function per concept, never a
   tuple assembled by hand at the call site.  The loops use
   :func:`flexdesign.closedloop.structure_key`, the plant's Jacobians
@@ -26,10 +25,13 @@ The policy
 - **Listed and cleared.** :func:`caches` lists every cache (name, what it holds, bound, current
   size, hits and misses); :func:`clear_caches` empties them all (tests).
 
-Not under this policy: the compiled libraries on disk (:func:`flexdesign.compile.cache_dir`) and
-the FMU binaries (:mod:`flexdesign.fmu.build`), content-addressed files that outlive a process;
-and the per-object memo of a :class:`flexdesign.system.SymbolicSystem`, which lives and dies with
-its object.
+Not under this policy: the derivations of the theory (``flexdesign.derivation``), constant
+tables kept with ``functools.lru_cache(maxsize=...)`` (1, or the arguments asked for), because the
+theory layer imports nothing of the numeric package, this module included; the compiled
+libraries on disk (:func:`flexdesign.compile.cache_dir`) and the FMU binaries
+(:mod:`flexdesign.fmu.build`), content-addressed files that outlive a process; and the
+per-object memo of a :class:`flexdesign.system.SymbolicSystem`, which lives and dies with its
+object.
 
 - :class:`LruCache` - the one cache type: ``cache.get(key, build)``.
 - :func:`memoize` - an :class:`LruCache` around a function, keyed by its arguments.
@@ -202,7 +204,8 @@ class LruCache(Generic[V]):
 def memoize(name: str, *, holds: str, maxsize: int) -> Callable[[Callable[..., V]], Callable[..., V]]:
     """Decorator: the function's results in an :class:`LruCache` keyed by its arguments.
 
-    The key is ``(args, sorted keyword items)``: every argument must be hashable.  The wrapper
+    The key is ``(args, sorted keyword items, types of args)``: every argument must be
+    hashable, and ``f(1)``, ``f(1.0)`` and ``f(True)`` are three entries.  The wrapper
     has the cache as its ``cache`` attribute.  For a constant table (a derivation of the theory,
     a table of n modes) the bound is the number of arguments it is asked for.
 
@@ -216,7 +219,8 @@ def memoize(name: str, *, holds: str, maxsize: int) -> Callable[[Callable[..., V
 
         @functools.wraps(fun)
         def wrapper(*args: Any, **kwargs: Any) -> V:
-            return cache.get((args, tuple(sorted(kwargs.items()))), lambda: fun(*args, **kwargs))
+            key = (args, tuple(sorted(kwargs.items())), tuple(type(a) for a in args))
+            return cache.get(key, lambda: fun(*args, **kwargs))
 
         wrapper.cache = cache  # type: ignore[attr-defined]
         return wrapper

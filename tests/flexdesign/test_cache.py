@@ -16,7 +16,11 @@ from flexdesign.params import load_params
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("flexdesign", "flexdesign.analysis", "flexdesign.fmu", "flexdesign.derivation")
 #: The search of the house issue for hand-made caches: module-level dicts and functools caches.
-HAND_MADE = re.compile(r"^_[A-Za-z_]*(: dict.*)? *= *\{\}|lru_cache|functools\.cache", re.M)
+HAND_MADE = re.compile(r"^_[A-Za-z_]*(: dict.*)? *= *\{\}|^.*(lru_cache|functools\.cache).*$", re.M)
+#: What the theory layer may keep (it imports nothing of the numeric package, flexdesign.cache
+#: included): constant tables with an explicit bound, said so on the line.
+THEORY_TABLE = re.compile(r"^(@lru_cache\(maxsize=\d+\)  # a constant table, .*|from functools "
+                          r"import lru_cache)$")
 
 
 def _modules():
@@ -105,16 +109,19 @@ def test_memoize_keys_by_the_arguments_and_keeps_its_bound():
     pair(1)
     assert calls == [(1, 0), (1, 2), (3, 0), (1, 0)]
     assert pair.__name__ == "pair" and "test.memoize" in {c.name for c in caches()}
+    assert pair(True) is not pair(1) and pair(1.0) is not pair(1)  # the types are in the key
 
 
 def test_no_module_keeps_a_hand_made_cache():
-    """The house issue's search finds nothing but the cache module itself."""
+    """The house issue's search finds nothing but the cache module itself and the theory's
+    bounded constant tables."""
     offenders = []
     for folder in ("flexdesign", "analysis", "fmu", "derivation"):
         for path in sorted((ROOT / folder).rglob("*.py")):
             if path != ROOT / "flexdesign" / "cache.py":
                 for m in HAND_MADE.finditer(path.read_text(encoding="utf-8")):
-                    offenders.append(f"{path.relative_to(ROOT)}: {m.group(0)}")
+                    if not (folder == "derivation" and THEORY_TABLE.match(m.group(0))):
+                        offenders.append(f"{path.relative_to(ROOT)}: {m.group(0)}")
     assert offenders == []
 
 
