@@ -113,7 +113,7 @@ def _integral_quadratic(integrand: sp.Expr, variables: tuple[sp.Symbol, ...]) ->
     return total
 
 
-@lru_cache(maxsize=8)
+@lru_cache(maxsize=8)  # a constant table, derived per n (theory: no flexdesign.cache)
 def derive_assumed_modes(n: int) -> AssumedModesModel:
     r"""Derive the assumed-modes model with ``n`` admissible functions.
 
@@ -215,7 +215,7 @@ class ModalIdentities:
     stiffness_residual: sp.Expr
 
 
-@lru_cache(maxsize=1)
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def clamped_modal_identities() -> ModalIdentities:
     r"""Derive :math:`EI\phi_i''(0) = \omega_i^2 c_i` and :math:`K_{ij} = \omega_j^2 M_{ij}`.
 

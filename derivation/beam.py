@@ -180,7 +180,7 @@ class EnergyRateDerivation:
     boundary_terms_corrected: sp.Expr
 
 
-@lru_cache(maxsize=1)
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def derive_link_energy_rate() -> EnergyRateDerivation:
     r"""Derive :math:`\dot E_L` from (11) with (1), (3) and find the tip conditions giving (13).
 
@@ -440,7 +440,7 @@ def _basis() -> tuple[sp.Expr, ...]:
     return (sp.cosh(lam * xi), sp.sinh(lam * xi), sp.cos(lam * xi), sp.sin(lam * xi))
 
 
-@lru_cache(maxsize=1)
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def clamped_frequency_equation() -> FrequencyEquation:
     r"""Frequency equation of the link clamped at the hub, with payload :math:`M_p, J_p`.
 
@@ -480,7 +480,7 @@ def clamped_frequency_equation() -> FrequencyEquation:
     )
 
 
-@lru_cache(maxsize=1)
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def free_hub_frequency_equation() -> FrequencyEquation:
     r"""Frequency equation of the link on a free (pinned, unactuated) hub of inertia :math:`J_h`.
 
@@ -542,7 +542,7 @@ class ModeShape:
     lam: sp.Symbol
 
 
-@lru_cache(maxsize=1)
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def clamped_mode_shape() -> ModeShape:
     r"""Mode shape of the clamped link with payload, valid at roots of the clamped equation.
 
@@ -730,7 +730,7 @@ class ModeOrthogonality:
     bracket: sp.Expr
 
 
-@lru_cache(maxsize=1)
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def clamped_mode_orthogonality() -> ModeOrthogonality:
     r"""Prove :math:`\langle\phi_i,\phi_j\rangle_M = 0` for clamped modes with
     :math:`\omega_i \ne \omega_j`.

@@ -133,7 +133,7 @@ class ControllerSignals:
     friction: sp.Expr
 
 
-@lru_cache(maxsize=1)
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def controller_signals() -> ControllerSignals:
     """Build the signals of (14)-(21).
 
@@ -221,7 +221,7 @@ def derive_lyapunov_rate(smoothed_regressor: bool = False) -> LyapunovRate:
     return _lyapunov_rate(bool(smoothed_regressor))
 
 
-@lru_cache(maxsize=2)
+@lru_cache(maxsize=2)  # a constant table, derived per flag (theory: no flexdesign.cache)
 def _lyapunov_rate(smoothed_regressor: bool) -> LyapunovRate:
     c = controller_signals()
     y_a = sp.Matrix([c.theta_r_ddot, -W, *(S_smooth if smoothed_regressor else S)])
@@ -550,7 +550,7 @@ class PositiveRegion:
     dwell_limit: sp.Expr
 
 
-@lru_cache(maxsize=1)
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def bound_positive_region() -> PositiveRegion:
     """Compute where the bound (36) (and the exact dV/dt) is positive."""
     c = controller_signals()

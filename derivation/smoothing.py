@@ -86,7 +86,7 @@ class SmoothingBound:
     limit_at_infinity: sp.Expr
 
 
-@lru_cache(maxsize=1)
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def smoothing_bound() -> SmoothingBound:
     """Derive the sharp constant of (37).
 
@@ -222,7 +222,7 @@ def _lambert_simplify(expr: sp.Expr) -> sp.Expr:
     return sp.simplify(expr.replace(lambda e: isinstance(e, sp.exp), rule))
 
 
-@lru_cache(maxsize=1)
+@lru_cache(maxsize=1)  # a constant table, derived once (theory: no flexdesign.cache)
 def _bound_39() -> tuple[sp.Expr, sp.Expr, sp.Expr]:
     """sup over s of |s||eps| - K_r s tanh(s/gamma1) at K_r = |eps| (worst case), and a
     counterexample value to the printed (39)."""
