@@ -91,6 +91,7 @@ from flexdesign.controllers import PointContext, law_config, law_for
 from flexdesign.errors import ParameterError
 from flexdesign.params import ParameterSet
 from flexdesign.plant import build_plant
+from flexdesign.sampling import controller_sample, loop_sample
 from flexdesign.sensors import measure, sensor_parameter_variables, sensor_state_variables
 from flexdesign.system import SymbolicSystem, override_vector
 from flexdesign.trajectory import reference
@@ -722,6 +723,13 @@ def discretise(model: LinearModel, *, delay_samples: int = 1, ideal: bool = Fals
     samples with ``ideal=True``); ``delay_samples`` samples of computation delay sit between the
     controller and the hold (the core's sampled simulation has none: ``delay_samples=0`` matches it).
 
+    The blocks are composed by :mod:`flexdesign.sampling`, the routine that composes the nonlinear
+    sampled step (:func:`flexdesign.closedloop.sampled_loop`), on linear values: each signal is the
+    matrix of its dependence on the states, ``u`` and the noise, so the order of the blocks, the
+    law's update rule and the delay line are the simulation's.  Only the blocks are linear: the
+    plant's is its exact ZOH (the simulation's is RK4 sub-steps of the nonlinear plant), the
+    sensors' and the law's are the Jacobians of the expressions the simulation runs.
+
     Parameters
     ----------
     model : LinearModel
@@ -745,57 +753,40 @@ def discretise(model: LinearModel, *, delay_samples: int = 1, ideal: bool = Fals
     im = [cin.index(s) for s in MEASUREMENTS]
     ac, bc, cc, dc = (model.controller.A, model.controller.B[:, im], model.controller.C[[0], :],
                       model.controller.D[np.ix_([0], im)])
-    if model.controller.isdtime(strict=True):
-        acd, bcd = np.asarray(ac), np.asarray(bc)
-    else:
-        acd, bcd = np.eye(ac.shape[0]) + h * ac, h * bc
-    npl, nc = ap.shape[0], ac.shape[0]
+    discrete = model.controller.isdtime(strict=True)
+    npl, nc, nd = ap.shape[0], ac.shape[0], delay_samples
+    ns = 0 if ideal else len(sensor_state_variables())
+    n = npl + ns + nc + nd
+    # the sample of flexdesign.sampling on the linear blocks: each signal is the matrix of its
+    # dependence on [states (plant, sensors, controller, delay line); u; n_theta, n_w0pp]
+    rows = np.eye(n + 3)
+    cuts = np.cumsum([0, npl, ns, nc, nd])
+    xp, xs, xc, xd = (rows[i:j] for i, j in zip(cuts[:-1], cuts[1:], strict=True))
+    u_in, noise = rows[n:n + 1], rows[n + 1:]
+    cy = cp[[pout.index(s) for s in MEASUREMENTS], :]
     if ideal:
-        ns = 0
-        cm = cp[[pout.index(s) for s in MEASUREMENTS], :]       # m = cm xp
-        gm = np.zeros((4, 2))                                    # m += gm n
-        as_, bs_p, bs_n = np.zeros((0, 0)), np.zeros((0, npl)), np.zeros((0, 2))
-        cs_ = np.zeros((4, 0))
+        def sensors(y: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return y, state
     else:
         sa, sb, sc, sd = _sensor_matrices(model.params)
-        ns = 4
-        cy = cp[[pout.index(name) for name in MEASUREMENTS], :]
-        as_, bs_p, bs_n = sa, sb[:, :4] @ cy, sb[:, 4:]
-        cs_, cm, gm = sc, sd[:, :4] @ cy, sd[:, 4:]
-    nd = delay_samples
-    n = npl + ns + nc + nd
-    A = np.zeros((n, n))
-    Bu = np.zeros((n, 1))
-    Bn = np.zeros((n, 2))
-    ip, is_, ic = (slice(0, npl), slice(npl, npl + ns), slice(npl + ns, npl + ns + nc))
-    A[ip, ip] = ap
-    Bu[ip, :] = bp
-    A[is_, ip] = bs_p
-    A[is_, is_] = as_
-    Bn[is_, :] = bs_n
-    # controller sees m = cs xs + cm xp + gm n
-    A[ic, ip] = bcd @ cm
-    A[ic, is_] = bcd @ cs_
-    A[ic, ic] = acd
-    Bn[ic, :] = bcd @ gm
-    uc_row = np.zeros((1, n))
-    uc_row[:, ip] = dc @ cm
-    uc_row[:, is_] = dc @ cs_
-    uc_row[:, ic] = cc
-    uc_d = dc @ gm
-    if nd:
-        A[npl + ns + nc, :] += uc_row[0]
-        Bn[npl + ns + nc, :] += uc_d[0]
-        for j in range(1, nd):
-            A[npl + ns + nc + j, npl + ns + nc + j - 1] = 1.0
-        out_row = np.zeros((1, n))
-        out_row[0, n - 1] = 1.0
-        out_d = np.zeros((1, 2))
-    else:
-        out_row, out_d = uc_row, uc_d
-    cpl = np.hstack([cp, np.zeros((cp.shape[0], n - npl))])
-    C = np.vstack([out_row, cpl])
-    D = np.vstack([np.hstack([np.zeros((1, 1)), out_d]), np.zeros((cp.shape[0], 3))])
+
+        def sensors(y: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return (sc @ state + sd[:, :4] @ y + sd[:, 4:] @ noise,
+                    sa @ state + sb[:, :4] @ y + sb[:, 4:] @ noise)
+
+    def controller(y: np.ndarray, z: tuple) -> tuple:
+        cs = controller_sample(y, z[1], z[0], z[2], sensors=sensors,
+                               law=lambda m, x: (cc @ x + dc @ m, ac @ x + bc @ m, None),
+                               period=h, discrete=discrete, delay=nd, cat=np.vstack)
+        return (cs.sensors_next, cs.law_next, cs.line_next), cs.applied, None
+
+    xp_next, z_next, applied, _ = loop_sample(xp, (xs, xc, xd), measure=lambda x: cy @ x,
+                                              controller=controller,
+                                              hold=lambda x, v: ap @ x + bp @ v,
+                                              plant_input=u_in)
+    nxt = np.vstack([xp_next, *z_next])
+    A, Bu, Bn = nxt[:, :n], nxt[:, n:n + 1], nxt[:, n + 1:]
+    out_row, out_d = applied[:, :n], applied[:, n + 1:]
     states = list(p.state_labels)
     if not ideal:
         states += [v.name for v in sensor_state_variables()]
@@ -806,6 +797,8 @@ def discretise(model: LinearModel, *, delay_samples: int = 1, ideal: bool = Fals
         return SampledModel(open_loop=None, loop=loop, closed_loop=None, period=h,
                             delay_samples=nd, ideal=bool(ideal))
     B = np.hstack([Bu, Bn])
+    C = np.vstack([out_row, np.hstack([cp, np.zeros((cp.shape[0], n - npl))])])
+    D = np.vstack([np.hstack([np.zeros((1, 1)), out_d]), np.zeros((cp.shape[0], 3))])
     open_loop = _ss(A, B, C, D, states=states, inputs=["u", *_NOISE], outputs=["u_ctrl", *pout],
                     dt=h, name="sampled_open_loop")
     # close u = u_ctrl (no feedthrough from u to u_ctrl: the plant outputs depend on the state only)

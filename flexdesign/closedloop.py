@@ -5,7 +5,9 @@
 - :func:`closed_loop_system` - plant + continuous controller + reference trajectory (ideal sensors).
 - :func:`sampled_loop` - one controller sample of the digital loop as a ``casadi.Function``: sensors
   (with the strain-gauge noise generator), control law, zero-order hold, plant integrated over the
-  sampling period with RK4 sub-steps.
+  sampling period with RK4 sub-steps; the blocks are composed in the order of
+  :mod:`flexdesign.sampling`, which the linear sampled model
+  (:func:`flexdesign.analysis.linearize.discretise`) composes as well.
 - :func:`structure_key` / :func:`parameter_values` - what fixes the expressions, and the value of
   every parameter symbol for a parameter set: loops of equal structure are built once and serve
   any values.
@@ -47,6 +49,7 @@ from .controllers.base import DesignModel, column, provide_design_context
 from .errors import ParameterError
 from .params import ParameterSet, TrajectoryParams, field_info
 from .plant import Plant, build_plant
+from .sampling import controller_sample, loop_sample
 from .sensors import (
     RNG_STATES,
     measure,
@@ -915,28 +918,32 @@ def _build_sampled(plant: Plant, law: Law, params: ParameterSet, xp_table, xc_ta
                                 [ca.vertcat(*(psig[n] for n in PLANT_SIGNALS))],
                                 ["xp", "u", "tau_d", "p"], ["signals"])
 
-    # the digital controller at one sample: sensors (+ noise generator), control law, its state
-    # update (forward Euler for a continuous-time law), delay line
-    rng = xs[n_sens:n_sens + n_rng]
-    if ideal:
-        meas = dict(yy)
-        xs_next = xs[:n_sens + n_rng]
-    else:
-        normal, rng_next = rng_normal(rng)
-        m, sens_next = measure(yy["theta"], yy["w0pp"], par["strain_noise_std"] * normal,
-                               xs[:n_sens], par=par, period=h, estimator=estimator,
-                               theta_dot=yy["theta_dot"], w0pp_dot=yy["w0pp_dot"],
-                               gauge_adc=params.sensors.gauge_adc_bits > 0)
-        meas = dict(theta=m.theta, theta_dot=m.theta_dot, w0pp=m.w0pp, w0pp_dot=m.w0pp_dot)
-        xs_next = ca.vertcat(sens_next, rng_next)
-    ref = _loop_reference(t_k, par, params.trajectory)
-    c, e = _law_outputs(law, params, xc, par, ref=ref, t=t_k, plant=plant, **meas)
-    xc_next = column(c.next) if law.time == "discrete" else xc + h * column(c.next)
-    # computation delay: the voltage applied now was computed `delay` samples ago (shift register)
+    # the digital controller at one sample (flexdesign.sampling): sensors (+ noise generator),
+    # control law, its state update (forward Euler for a continuous-time law), delay line
     d0 = n_sens + n_rng
-    applied = xs[d0 + delay - 1] if delay else c.u
-    if delay:
-        xs_next = ca.vertcat(xs_next, c.u, xs[d0:d0 + delay - 1])
+    ref = _loop_reference(t_k, par, params.trajectory)
+
+    def sensors(y_: ca.SX, xs_: ca.SX) -> tuple[dict[str, ca.SX], ca.SX]:
+        theta, theta_dot, w0pp, w0pp_dot = ca.vertsplit(y_)
+        if ideal:
+            return dict(theta=theta, theta_dot=theta_dot, w0pp=w0pp, w0pp_dot=w0pp_dot), xs_
+        normal, rng_next = rng_normal(xs_[n_sens:])
+        m, sens_next = measure(theta, w0pp, par["strain_noise_std"] * normal, xs_[:n_sens],
+                               par=par, period=h, estimator=estimator, theta_dot=theta_dot,
+                               w0pp_dot=w0pp_dot, gauge_adc=params.sensors.gauge_adc_bits > 0)
+        return (dict(theta=m.theta, theta_dot=m.theta_dot, w0pp=m.w0pp, w0pp_dot=m.w0pp_dot),
+                ca.vertcat(sens_next, rng_next))
+
+    def law_block(meas: dict[str, ca.SX], xc_: ca.SX) -> tuple[ca.SX, ca.SX, tuple]:
+        c_, e_ = _law_outputs(law, params, xc_, par, ref=ref, t=t_k, plant=plant, **meas)
+        return c_.u, column(c_.next), (c_, e_)
+
+    cs = controller_sample(y, xc, xs[:d0], xs[d0:], sensors=sensors, law=law_block, period=h,
+                           discrete=law.time == "discrete", delay=delay,
+                           cat=lambda rows: ca.vertcat(*rows))
+    c, e = cs.law_outputs
+    xc_next, applied = cs.law_next, cs.applied
+    xs_next = ca.vertcat(cs.sensors_next, cs.line_next)
     csig = _signals(None, c, e, ref[0])
     signals = loop_signals(law)
     controller_signals = [v.name for v in signals if v.name not in PLANT_SIGNALS]
@@ -954,10 +961,14 @@ def _build_sampled(plant: Plant, law: Law, params: ParameterSet, xp_table, xc_ta
     start = ca.Function("start", [y, z, p], [ca.vertcat(*parts)], ["y", "z", "p"], ["z0"])
 
     # one sample of the loop = the pieces in sequence (zero disturbance, ZOH over the period)
-    z_next, u_k, c_k = update(measure_fn(xp, p), z, t_k, p)
-    x = xp
-    for _ in range(substeps):
-        x = substep(x, u_k, 0.0, p, h / substeps)
+
+    def hold(x: ca.SX, u_k: ca.SX) -> ca.SX:
+        for _ in range(substeps):
+            x = substep(x, u_k, 0.0, p, h / substeps)
+        return x
+
+    x, z_next, u_k, c_k = loop_sample(xp, z, measure=lambda x_: measure_fn(x_, p),
+                                      controller=lambda y_, z_: update(y_, z_, t_k, p), hold=hold)
     p_k = plant_signals(xp, u_k, 0.0, p)
     named = dict(zip(PLANT_SIGNALS, ca.vertsplit(p_k), strict=True))
     named |= dict(zip(controller_signals, ca.vertsplit(c_k), strict=True))
