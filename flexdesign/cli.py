@@ -215,7 +215,7 @@ def _tune(args: argparse.Namespace) -> int:
 
 
 def _export_fmu(args: argparse.Namespace) -> int:
-    from flexdesign.fmu.export import export_kind
+    from flexdesign.fmu.export import compatibility_paths, export_kind
     from flexdesign.fmu.validate import describe_fmu
     out = _out(args)
     if args.kind == "plant" and args.timing is not None:
@@ -224,11 +224,7 @@ def _export_fmu(args: argparse.Namespace) -> int:
     path = export_kind(args.kind, load_params(args.config), out, **_given(
         args, fmi_version="fmi_version", interface="interface", timing="timing",
         reference_duration="duration", platforms="platforms"))
-    # the compatibility files written with it (_in.csv only when the FMU has inputs), not older ones
-    written = [p for suffix in ("_ref.csv", "_in.csv", "_ref.opt")
-               if (p := path.with_name(path.stem + suffix)).exists()
-               and p.stat().st_mtime_ns >= path.stat().st_mtime_ns]
-    _wrote([path, *written], note=describe_fmu(path))
+    _wrote([path, *compatibility_paths(path)], note=describe_fmu(path))
     return EXIT_OK
 
 

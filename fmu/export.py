@@ -64,6 +64,7 @@ __all__ = [
     "TIMINGS",
     "Variant",
     "compatibility_files",
+    "compatibility_paths",
     "export_fmu",
     "export_kind",
     "export_model",
@@ -262,6 +263,14 @@ def compatibility_files(path: Path, model: FmuModel, reference: Reference, *,
            f"RelTol, 1e-08\n")
     written.append(write_atomic(Path(f"{stem}_ref.opt"), opt.encode()))
     return written
+
+
+def compatibility_paths(path: Path) -> list[Path]:
+    """The compatibility files next to the FMU ``path`` (:func:`compatibility_files`), in the
+    order ``_ref.csv``, ``_in.csv``, ``_ref.opt``."""
+    stem = Path(path).with_suffix("")
+    return [p for suffix in ("_ref.csv", "_in.csv", "_ref.opt")
+            if (p := Path(f"{stem}{suffix}")).exists()]
 
 
 def kind_reference(kind: str, model: FmuModel, source: Any, *, interface: str,

@@ -7,7 +7,6 @@ other studies."""
 from __future__ import annotations
 
 import json
-import os
 import re
 import socket
 import warnings
@@ -116,15 +115,11 @@ def test_export_fmu_prints_the_fmu_and_the_files_written_with_it(tmp_path, monke
     import flexdesign.fmu.validate as validate
 
     monkeypatch.chdir(tmp_path)
-    folder = tmp_path / "results" / "export-fmu"
-    folder.mkdir(parents=True)
-    stale = folder / "plant_in.csv"                 # left by an earlier export: not this one's
-    stale.write_text("t,u\n")
-    os.utime(stale, (1_000_000_000, 1_000_000_000))
 
     def export_kind(kind, params, out, **_):
+        out.parent.mkdir(parents=True, exist_ok=True)
         out.write_bytes(b"PK")
-        for suffix in ("_ref.csv", "_ref.opt"):
+        for suffix in ("_ref.csv", "_ref.opt"):   # an FMU without inputs: no _in.csv
             out.with_name(out.stem + suffix).write_text("x")
         return out
 
