@@ -386,6 +386,15 @@ class CheckResult:
                 return v
         raise KeyError(f"no verdict for {point!r}, {loop!r}")
 
+    def headline(self) -> str:
+        """The verdict in one line, ``check: PASS at N = 6 assumed modes (converged; criteria)``,
+        and a line per problem when it fails (what ``flexdesign analyze`` prints)."""
+        converged = {True: "converged", False: "NOT converged", None: "fixed"}[self.converged]
+        lines = [f"check: {'PASS' if self.passed else 'FAIL'} at N = {self.modes_used} assumed "
+                 f"modes ({converged}; phase margin >= {self.min_phase_margin_deg:g} deg, gain "
+                 f"margin >= {self.min_gain_margin_db:g} dB, {self.delay_samples}-sample delay)"]
+        return "\n".join(lines + [f"  - {problem}" for problem in self.failures])
+
     def summary(self) -> str:
         """Human-readable multi-line summary: the N used, one line per loop, then the verdict."""
         lines = [f"stability check (phase margin >= {self.min_phase_margin_deg:g} deg, "

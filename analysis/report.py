@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +38,7 @@ from .margins import (
 from .noise import NoiseComparison, compare_noise
 from .spillover import SpilloverRow, spillover, spillover_plot
 
-__all__ = ["SCHEMA", "analysis_data", "write_analysis"]
+__all__ = ["SCHEMA", "WrittenAnalysis", "analysis_data", "write_analysis"]
 
 #: Identifier of the layout of ``analysis.json``.
 SCHEMA = "flexdesign.analysis/1"
@@ -352,8 +353,27 @@ def _plots(objects: dict, out_dir: Path) -> list[str]:
     return files
 
 
+@dataclass(frozen=True)
+class WrittenAnalysis:
+    """What :func:`write_analysis` wrote and the check it computed.
+
+    Attributes
+    ----------
+    path : Path
+        ``analysis.json``.
+    plots : tuple of Path
+        The plots, in the order of ``analysis.json``'s ``plots``.
+    check : CheckResult
+        The converged check the analysis ran at.
+    """
+
+    path: Path
+    plots: tuple[Path, ...]
+    check: CheckResult
+
+
 def write_analysis(params: ParameterSet, out_dir: Path, *,
-                   progress: Callable[[str], None] | None = None) -> Path:
+                   progress: Callable[[str], None] | None = None) -> WrittenAnalysis:
     """Compute the analysis and write the plots and ``analysis.json`` into ``out_dir``.
 
     Parameters
@@ -367,8 +387,8 @@ def write_analysis(params: ParameterSet, out_dir: Path, *,
 
     Returns
     -------
-    Path
-        Path of ``analysis.json``.
+    WrittenAnalysis
+        The paths written (``analysis.json`` and the plots) and the check.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -376,4 +396,5 @@ def write_analysis(params: ParameterSet, out_dir: Path, *,
     if progress:
         progress("plots")
     data["plots"] = _plots(objects, out_dir)
-    return write_json(out_dir / "analysis.json", data)
+    return WrittenAnalysis(write_json(out_dir / "analysis.json", data),
+                           tuple(out_dir / name for name in data["plots"]), objects["check"])

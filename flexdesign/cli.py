@@ -140,21 +140,11 @@ def _verify(args: argparse.Namespace) -> int:
 def _analyze(args: argparse.Namespace) -> int:
     from flexdesign.analysis.report import write_analysis
     out = _out(args)
-    path = write_analysis(load_params(args.config), out, progress=lambda m: print(f"  {m}", file=sys.stderr))
-    report = json.loads(path.read_text("utf-8"))  # what it wrote: the plots and the check's verdict
-    print(_verdict(report["check"]))
-    _wrote([out / name for name in report["plots"]] + [path])
+    written = write_analysis(load_params(args.config), out,
+                             progress=lambda m: print(f"  {m}", file=sys.stderr))
+    print(written.check.headline())
+    _wrote([*written.plots, written.path])
     return EXIT_OK
-
-
-def _verdict(check: dict) -> str:
-    """The check's verdict of an ``analysis.json``: ``check: PASS (...)`` or ``check: FAIL (...)``
-    and its problems (analyze reports it; ``flexdesign check`` exits 1 on it)."""
-    converged = {True: "converged", False: "NOT converged", None: "fixed"}[check["converged"]]
-    lines = [f"check: {'PASS' if check['passed'] else 'FAIL'} at N = {check['modes_used']} assumed "
-             f"modes ({converged}; phase margin >= {check['min_phase_margin_deg']:g} deg, gain margin "
-             f">= {check['min_gain_margin_db']:g} dB, {check['delay_samples']}-sample delay)"]
-    return "\n".join(lines + [f"  - {problem}" for problem in check["failures"]])
 
 
 def _check(args: argparse.Namespace) -> int:

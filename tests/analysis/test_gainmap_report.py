@@ -35,8 +35,11 @@ def test_to_jsonable_removes_non_finite_numbers():
 @pytest.mark.slow
 def test_write_analysis(tmp_path):
     messages = []
-    path = write_analysis(PARAMS, tmp_path / "out", progress=messages.append)
+    written = write_analysis(PARAMS, tmp_path / "out", progress=messages.append)
+    path = written.path
     assert path == tmp_path / "out" / "analysis.json"
+    assert [p.name for p in written.plots] == json.loads(path.read_text())["plots"]
+    assert written.check.passed is json.loads(path.read_text())["check"]["passed"]
     data = json.loads(path.read_text(), parse_constant=lambda c: pytest.fail(f"non-JSON {c}"))
     assert messages
     assert set(data) >= {"filter", "operating_points", "spillover", "noise"}

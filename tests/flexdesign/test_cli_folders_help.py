@@ -236,12 +236,20 @@ def test_analyze_prints_the_check_verdict_it_wrote(passed, tmp_path, monkeypatch
     problems = [] if passed else ["dwell, sampled loop: phase margin 2.2 deg < 30 deg",
                                   "dwell, sampled loop: gain margin 0.3 dB, |GM| < 6 dB"]
 
+    from types import SimpleNamespace
+
+    from flexdesign.analysis.check import CheckResult
+
+    # what CheckResult.headline reads of a check
+    check = SimpleNamespace(passed=passed, failures=tuple(problems), min_phase_margin_deg=30.0,
+                            min_gain_margin_db=6.0, delay_samples=1, modes_used=6, converged=True)
+    check.headline = lambda: CheckResult.headline(check)
+
     def write_analysis(params, out_dir, *, progress=None):
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "pole_map.png").write_bytes(b"png")
-        check = {"passed": passed, "failures": problems, "min_phase_margin_deg": 30.0,
-                 "min_gain_margin_db": 6.0, "delay_samples": 1, "modes_used": 6, "converged": True}
-        return write_json(out_dir / "analysis.json", {"check": check, "plots": ["pole_map.png"]})
+        path = write_json(out_dir / "analysis.json", {"plots": ["pole_map.png"]})
+        return report.WrittenAnalysis(path, (out_dir / "pole_map.png",), check)
 
     monkeypatch.setattr(report, "write_analysis", write_analysis)
     monkeypatch.chdir(tmp_path)
