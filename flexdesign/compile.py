@@ -112,10 +112,15 @@ def _fallback(fun: ca.Function, reason: str) -> ca.Function:
     return fun
 
 
-def compile_function(fun: ca.Function, *, what: str | None = None) -> ca.Function:
+def compile_function(fun: ca.Function, *, what: str | None = None,
+                     derivatives: tuple[ca.Function, ...] = ()) -> ca.Function:
     """Return a natively compiled equivalent of ``fun`` (or ``fun`` itself without a compiler).
 
     ``what`` names it in the progress line of a compilation (default: the Function's name).
+    ``derivatives`` are compiled into the same library: Functions with CasADi's names for the
+    derivatives of ``fun`` (``jac_<name>`` with the signature of ``fun.jacobian()``,
+    ``fwd1_<name>``, ``adj1_<name>``), which the loaded Function then uses when it is
+    differentiated (without them CasADi would fall back to finite differences).
 
     Raises
     ------
@@ -129,7 +134,8 @@ def compile_function(fun: ca.Function, *, what: str | None = None) -> ca.Functio
                          else "no C compiler found (CC, cc, gcc, clang)")
     with tempfile.TemporaryDirectory() as tmp:
         gen = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False})
-        gen.add(fun)
+        for f in (fun, *derivatives):
+            gen.add(f)
         src = Path(tmp) / f"{fun.name()}.c"
         gen.generate(tmp + os.sep)
         code = src.read_bytes()

@@ -20,6 +20,11 @@ __all__ = [
     "COMPARE_LAWS",
     "UNCERTAINTY_RUNS",
     "UNCERTAINTY_SEED",
+    "IDENTIFY_INTERVAL_S",
+    "IDENTIFY_REGULARISATION",
+    "IDENTIFY_MAX_ITERATIONS",
+    "IDENTIFY_MAX_RELATIVE_ERROR",
+    "IDENTIFY_CLUSTER_S",
 ]
 
 #: Simulated time of one run, s: the paper's 30 s experiment (reproduce, studies, FMU references).
@@ -53,3 +58,17 @@ COMPARE_LAWS = ("adaptive", "pd_strain", "lqg")
 #: Runs of an uncertainty spec that states none, and its master seed.
 UNCERTAINTY_RUNS = 100
 UNCERTAINTY_SEED = 0
+#: Length of a shooting interval of the identification, s (flexdesign.analysis.identify): short
+#: enough that an error in the parameters cannot carry the model far from the measured path within
+#: one, long enough that the nodes stay few (1200 for a minute's log).
+IDENTIFY_INTERVAL_S = 0.05
+#: Levenberg-Marquardt term added to the Gauss-Newton Hessian (per unit of the mean squared
+#: weighted residual), which bounds the steps in directions the data do not see.
+IDENTIFY_REGULARISATION = 1e-6
+#: Iterations of the identification's solver (IPOPT) from one start.
+IDENTIFY_MAX_ITERATIONS = 60
+#: A key whose standard error exceeds this fraction of its estimate is reported unidentifiable.
+IDENTIFY_MAX_RELATIVE_ERROR = 0.5
+#: Clusters of the identification's robust covariance, s: residuals further apart than this are
+#: taken as uncorrelated (a stuck hub's quantisation error lasts as long as it is stuck).
+IDENTIFY_CLUSTER_S = 0.5
