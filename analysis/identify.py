@@ -80,11 +80,11 @@ from ..defaults import (
 from ..errors import ParameterError
 from ..params import ParameterSet, key_info
 from ..progress import note
+from ..rig import RigLog
 from ..schema import did_you_mean
 
 __all__ = [
     "EstimatedKey",
-    "Record",
     "Identification",
     "IdentificationFailed",
     "estimation_keys",
@@ -123,29 +123,6 @@ class EstimatedKey:
     def scale(self) -> float:
         """Scale of the decision variable (the start's magnitude)."""
         return abs(self.start) if self.start != 0 else 1e-3
-
-
-@dataclass(frozen=True)
-class Record:
-    """One log as the estimator reads it, at the controller's sample times.
-
-    Attributes
-    ----------
-    t, u, theta, gauge : ndarray
-        Sample times [s] (uniform, the configured sample period), commanded voltage [V], hub angle
-        [rad], gauge curvature [1/m].
-    name : str
-        Where it came from (a file name), for messages and the report.
-    """
-
-    t: np.ndarray
-    u: np.ndarray
-    theta: np.ndarray
-    gauge: np.ndarray
-    name: str = "log"
-
-    def __len__(self) -> int:
-        return int(self.t.size)
 
 
 def estimation_keys(params: ParameterSet, keys: Sequence[str], *,
@@ -407,7 +384,7 @@ def _rest_state(loop: SampledLoop, theta0: float) -> np.ndarray:
     return x0
 
 
-def _check_record(record: Record, period: float) -> None:
+def _check_record(record: RigLog, period: float) -> None:
     n = len(record)
     if n < 2:
         raise ParameterError(f"{record.name}: a log needs at least 2 samples, got {n}")
@@ -419,7 +396,7 @@ def _check_record(record: Record, period: float) -> None:
                              f"{dt[i]:.6g} s")
 
 
-def simulate_record(params: ParameterSet, record: Record, *, x0: np.ndarray | None = None,
+def simulate_record(params: ParameterSet, record: RigLog, *, x0: np.ndarray | None = None,
                     values: Mapping[str, float] | None = None) -> np.ndarray:
     """The model's readings (2 x n: hub angle, gauge) for the record's voltage from ``x0``
     (default: at rest at the first measured angle), with ``values`` by key (default: the
@@ -449,7 +426,7 @@ class _Problem:
 
 
 def _build_problem(loop: SampledLoop, f: ca.Function, keys: Sequence[EstimatedKey],
-                   records: Sequence[Record], p: np.ndarray, sigma: np.ndarray,
+                   records: Sequence[RigLog], p: np.ndarray, sigma: np.ndarray,
                    state_scale: np.ndarray, interval: int, max_iter: int) -> _Problem:
     nx, n_th = loop.n_plant, len(keys)
     scale = np.array([k.scale for k in keys])
@@ -494,7 +471,7 @@ def _build_problem(loop: SampledLoop, f: ca.Function, keys: Sequence[EstimatedKe
     return _Problem(solver, n_th, counts, nx, state_scale, lbx, ubx, cost)
 
 
-def _initial_nodes(f: ca.Function, rec: Record, x0: np.ndarray, th: np.ndarray, p: np.ndarray,
+def _initial_nodes(f: ca.Function, rec: RigLog, x0: np.ndarray, th: np.ndarray, p: np.ndarray,
                    interval: int) -> np.ndarray:
     """Node states on the start model's path, with the measured angle (nx x m)."""
     m = len(rec) // interval
@@ -505,7 +482,7 @@ def _initial_nodes(f: ca.Function, rec: Record, x0: np.ndarray, th: np.ndarray, 
     return nodes
 
 
-def _sensitivity(loop: SampledLoop, symbols: tuple[str, ...], rec: Record, x0: np.ndarray,
+def _sensitivity(loop: SampledLoop, symbols: tuple[str, ...], rec: RigLog, x0: np.ndarray,
                  th: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Readings (2 x n) and d readings / d (theta, x0) (2n x (n_theta + nx), rows in sample
     order, angle then gauge) over the record: the single-shooting trajectory and its forward
@@ -607,7 +584,7 @@ def _starts(keys: Sequence[EstimatedKey], count: int, seed: int) -> list[np.ndar
     return out
 
 
-def identify(params: ParameterSet, records: Sequence[Record], keys: Sequence[str], *,
+def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str], *,
              starts: int = 1, seed: int = 0, interval_s: float = IDENTIFY_INTERVAL_S,
              max_iterations: int = IDENTIFY_MAX_ITERATIONS) -> Identification:
     """Estimate ``keys`` (dotted names, :func:`estimation_keys`) from open-loop ``records``.
@@ -617,7 +594,7 @@ def identify(params: ParameterSet, records: Sequence[Record], keys: Sequence[str
     params : ParameterSet
         The configuration: the start values of the keys, every other value, the structure (N,
         friction model, drive, gauge filter) and the sensors' noise levels.
-    records : sequence of Record
+    records : sequence of RigLog
         Logs at the controller's sample times (:func:`flexdesign.rig.read_log`).
     keys : sequence of str
         Keys to estimate.
@@ -714,7 +691,7 @@ def predicted_errors(params: ParameterSet, *, t: np.ndarray, u: np.ndarray,
     with the keys, as :func:`identify` does).  Infinite for a key the signal does not excite."""
     loop = sampled_loop(params, ideal=True)
     est = estimation_keys(params, keys, loop=loop)
-    rec = Record(np.asarray(t, float), np.asarray(u, float), np.zeros(len(t)), np.zeros(len(t)),
+    rec = RigLog(np.asarray(t, float), np.asarray(u, float), np.zeros(len(t)), np.zeros(len(t)),
                  "planned")
     _check_record(rec, loop.period)
     sigma = noise_levels(params)

@@ -112,7 +112,6 @@ uninterrupted one.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 import tomllib
@@ -125,12 +124,13 @@ from typing import Any
 import numpy as np
 
 from flexdesign.batch import BatchOptions, run_batch
+from flexdesign.configtext import config_overrides, toml_text
 from flexdesign.controllers import get_law, law_for
 from flexdesign.defaults import DELAY_SAMPLES, DURATION_S, MAX_CHECK_MODES, TUNE_MIN_POPULATION
 from flexdesign.design import design_summary
 from flexdesign.errors import CalibrationError, ParameterError
 from flexdesign.metrics import METRICS, tunable_names
-from flexdesign.params import RENAMED_KEYS, ParameterSet, key_info, load_preset, read_toml
+from flexdesign.params import RENAMED_KEYS, ParameterSet, key_info, read_toml
 from flexdesign.schema import CHECK_CRITERIA, DURATION, FieldInfo, check, did_you_mean
 from flexdesign.study import Progress, StudyFolder, fingerprint
 from flexdesign.uncertainty import UncertaintySpec, nest_overrides, parse_uncertainty
@@ -1231,63 +1231,9 @@ def _summary(candidate: Mapping[str, Any]) -> dict[str, Any]:
 
 def tuned_overrides(base: ParameterSet, tuned: ParameterSet) -> dict[str, Any]:
     """Keys (flat) where ``tuned`` differs from the preset it is based on: the tuned gains and any
-    key the base configuration had already changed, so that the file alone gives ``tuned``
-    (``controller.law`` first when the law is not the preset's; its keys then differ from that
-    law's defaults)."""
-    preset_set = load_preset(base.name)
-    law = tuned.controller.law
-    other_law = law != preset_set.controller.law
-    if other_law:
-        preset_set = preset_set.with_overrides({"controller": {"law": law}})
-    preset = preset_set.as_dict()
-
-    def diff(a: Mapping[str, Any], b: Mapping[str, Any], prefix: str) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for k, v in b.items():
-            key = f"{prefix}{k}"
-            if isinstance(v, Mapping):
-                out |= diff(a[k], v, f"{key}.")
-            elif not (v == a[k] or (isinstance(v, float) and isinstance(a[k], float)
-                                    and math.isnan(v) and math.isnan(a[k]))):
-                out[key] = v
-        return out
-
-    return ({"controller.law": law} if other_law else {}) | diff(preset, tuned.as_dict(), "")
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        return ("inf" if value > 0 else "-inf") if math.isinf(value) else repr(value)
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"no TOML form for {value!r}")
-
-
-def _toml_text(table: Mapping[str, Any], notes: Mapping[str, str] | None = None,
-               prefix: str = "") -> str:
-    """A nested mapping as TOML: scalars of a table under its header, sub-tables after them."""
-    notes = notes or {}
-    lines = []
-    scalars = [(k, v) for k, v in table.items() if not isinstance(v, Mapping)]
-    if prefix and (scalars or not table):  # an empty table is written too (a default variable)
-        lines.append(f"[{prefix}]")
-    if scalars:
-        for k, v in scalars:
-            note = notes.get(f"{prefix}.{k}" if prefix else k)
-            lines.append(f"{k} = {_toml_value(v)}" + (f"  # {note}" if note else ""))
-        lines.append("")
-    for k, v in table.items():
-        if isinstance(v, Mapping):
-            lines.append(_toml_text(v, notes, f"{prefix}.{k}" if prefix else k))
-    return "\n".join(lines)
+    key the base configuration had already changed (:func:`flexdesign.configtext.config_overrides`;
+    ``base`` names the preset, which ``tuned`` shares)."""
+    return config_overrides(tuned)
 
 
 def tuned_config_text(result: TuneResult) -> str:
@@ -1309,7 +1255,7 @@ def tuned_config_text(result: TuneResult) -> str:
             "the check passes on all of them." + _validation_note(result),
             "#   flexdesign check --config tuned.toml",
             f"#   flexdesign {_run_command(result.tuned)} --config tuned.toml", ""]
-    return "\n".join(head) + _toml_text(nest_overrides(flat), notes).rstrip() + "\n"
+    return "\n".join(head) + toml_text(nest_overrides(flat), notes).rstrip() + "\n"
 
 
 def _run_command(params: ParameterSet) -> str:
@@ -1365,7 +1311,7 @@ def write_tune(result: TuneResult, out_dir: str | Path) -> list[Path]:
                 "--config tuned.toml --uncertainty uncertainty.toml --runs 200\n"
                 "# (runs 0 .. runs-1 of this seed are the tuning draws; --seed S tests new ones)\n")
         paths.append(folder.write("uncertainty.toml",
-                                  (text + _toml_text(result.spec.scenario_table)).encode()))
+                                  (text + toml_text(result.spec.scenario_table)).encode()))
     paths.append(save_figure(convergence_plot(result), out / "convergence.png"))
     if result.best is not None:
         runs = {"start gains": simulate(result.base, duration=result.spec.duration),

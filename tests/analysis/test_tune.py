@@ -18,7 +18,6 @@ from flexdesign.analysis.tune import (
     DesignVariable,
     TuneSpec,
     _chosen,
-    _toml_text,
     default_tune_spec,
     load_tune_spec,
     pareto_front,
@@ -28,6 +27,7 @@ from flexdesign.analysis.tune import (
 )
 from flexdesign.batch import ProcessBackend, SerialBackend
 from flexdesign.cli import main
+from flexdesign.configtext import toml_text
 from flexdesign.errors import ParameterError
 from flexdesign.params import load_params, load_preset
 from flexdesign.schema import CHECK_CRITERIA
@@ -247,7 +247,7 @@ BAD_SPECS = [
 def test_bad_spec_exits_2_naming_the_key(change, message, tmp_path, capsys):
     spec = SMALL | change
     path = tmp_path / "spec.toml"
-    path.write_text(_toml_text(spec))
+    path.write_text(toml_text(spec))
     assert main(["tune", "--spec", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
