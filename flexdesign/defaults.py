@@ -20,6 +20,11 @@ __all__ = [
     "COMPARE_LAWS",
     "UNCERTAINTY_RUNS",
     "UNCERTAINTY_SEED",
+    "FRF_SEGMENT_S",
+    "FRF_MIN_COHERENCE",
+    "FRF_SLIDING_VELOCITY",
+    "WHITENESS_LAGS",
+    "WHITENESS_ALPHA",
 ]
 
 #: Simulated time of one run, s: the paper's 30 s experiment (reproduce, studies, FMU references).
@@ -53,3 +58,18 @@ COMPARE_LAWS = ("adaptive", "pd_strain", "lqg")
 #: Runs of an uncertainty spec that states none, and its master seed.
 UNCERTAINTY_RUNS = 100
 UNCERTAINTY_SEED = 0
+#: Welch segment of a frequency-response estimate, s (``analysis.frf``): a resolution of 0.05 Hz,
+#: so that the half-power band 2 zeta f_n of the preset's first mode while the hub slides (3.4 Hz,
+#: zeta 0.05: 0.34 Hz) spans about 7 bins and the Hann window's bias on the peak is about 2 %
+#: (Bendat & Piersol: -(B_e / B_r)^2 / 3 with B_e = 1.5 x the resolution); a 60 s log averages 5
+#: half-overlapping segments.  At most half the record is used, so that 3 are averaged.
+FRF_SEGMENT_S = 20.0
+#: Least coherence at a peak of a measured response for it to be read as a mode.
+FRF_MIN_COHERENCE = 0.8
+#: Hub velocity of the steady slide the model's frequency response is linearised at, rad/s: ten
+#: times the preset's Stribeck velocity, where the static friction's slope is the viscous F_V.
+FRF_SLIDING_VELOCITY = 1.0
+#: Lags of the residuals' autocorrelation and of the Ljung-Box statistic (``analysis.residuals``).
+WHITENESS_LAGS = 25
+#: Significance level of the whiteness test: white when the Ljung-Box p-value exceeds it.
+WHITENESS_ALPHA = 0.05
