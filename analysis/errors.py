@@ -1,6 +1,6 @@
 """Exceptions raised by the :mod:`analysis` package.
 
-Both subclass builtins (through :class:`flexdesign.errors.ParameterError`, a ``ValueError``), so a
+Each subclasses a builtin (through :class:`flexdesign.errors.ParameterError`, a ``ValueError``), so a
 caller that already catches the core's parameter errors - the CLI maps them to exit code 2 - catches
 these too.  Messages name the offending option and the rule it broke.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from flexdesign.errors import ParameterError as _CoreParameterError
 
-__all__ = ["AnalysisInputError", "OperatingPointError", "TuneSpecError"]
+__all__ = ["AnalysisInputError", "OperatingPointError", "TuneSpecError", "IdentificationFailed"]
 
 
 class AnalysisInputError(_CoreParameterError):
@@ -22,3 +22,8 @@ class OperatingPointError(_CoreParameterError):
 
 class TuneSpecError(AnalysisInputError):
     """A tuning spec is invalid (unknown key, bad bounds, weights, constraints or scenarios)."""
+
+
+class IdentificationFailed(RuntimeError):
+    """The estimator did not converge from any start: the fit failed, and nothing is written (the
+    CLI exits 1, "checked and failed")."""

@@ -82,6 +82,7 @@ from ..params import ParameterSet, key_info
 from ..progress import note
 from ..rig import RigLog
 from ..schema import did_you_mean
+from .errors import IdentificationFailed
 
 __all__ = [
     "EstimatedKey",
@@ -101,11 +102,6 @@ ESTIMABLE_SECTIONS = ("plant", "drive", "friction")
 #: The gauge's offset, 1/m: a key of the measurement, not of the parameter set (a strain
 #: gauge's bridge is rarely balanced to the microstrain).
 GAUGE_OFFSET = "gauge_offset"
-
-
-class IdentificationFailed(RuntimeError):
-    """The solver did not converge, or the fit left the model's admissible range; nothing is
-    written."""
 
 
 @dataclass(frozen=True)

@@ -111,6 +111,26 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _identify(args: argparse.Namespace) -> int:
+    from flexdesign.analysis.identified import identify_report, write_identification
+    from flexdesign.analysis.identify import identify
+
+    from .rig import read_log, spec_for
+    out = _out(args)
+    spec_out = (check_writable(args.uncertainty_out, name="--uncertainty-out", folder=False)
+                if args.uncertainty_out else None)
+    params = load_params(args.config)
+    logs = [read_log(path, params, spec_for(path, args.log_spec)) for path in args.data]
+    validate = [read_log(path, params, spec_for(path, args.log_spec)) for path in args.validate or ()]
+    ident = identify(params, logs, args.estimate, **_given(args, starts="starts", seed="seed"))
+    report = identify_report(params, ident, logs, validate=validate,
+                             sources=[args.config or "(preset)"])
+    print(report.summary())
+    _wrote(write_identification(out, params=params, ident=ident, report=report,
+                                uncertainty_out=spec_out))
+    return EXIT_OK
+
+
 def _modes(args: argparse.Namespace) -> int:
     from .frequencies import natural_frequencies
     nf = natural_frequencies(load_params(args.config), **_given(args, modes="modes"))
@@ -280,6 +300,11 @@ COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str, str, tuple[s
     "run": (_run, "simulate the configured law on the paper's trajectory: metrics (tip included), time "
             "series, run.png", "flexdesign run --config examples/controllers/pd_strain.toml",
             ("config", "duration=the run", "out")),
+    "identify": (_identify, "grey-box estimation of model keys from rig logs, with standard errors, "
+                 "identifiability, fit and residual whiteness", "flexdesign identify --data "
+                 "results/run/log.csv --estimate plant.F_C,plant.F_V,plant.J_h",
+                 ("config", "data", "estimate", "validate", "log_spec", "starts", "seed",
+                  "uncertainty_out", "out")),
     "modes": (_modes, "natural frequencies (exact and N-mode) for clamped and free hub",
               "flexdesign modes --modes 5 --json", ("config", "modes", "json")),
     "verify": (_verify, "machine-check the paper's derivation and proof (a report: exit 0 whatever it "
@@ -335,6 +360,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
+    from flexdesign.analysis.errors import IdentificationFailed
     from flexdesign.fmu.errors import FmuExportError, FmuSimulationError, FmuValidationError
     try:
         args, extra = _build_parser().parse_known_args(argv)
@@ -350,7 +376,8 @@ def main(argv: list[str] | None = None) -> int:
         text = exc if isinstance(exc, ParameterError) else f"{exc.strerror or exc}: {exc.filename or ''}"
         print(f"{name}: error: {str(text).rstrip(': ')}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (SimulationDiverged, FmuExportError, FmuSimulationError, FmuValidationError) as exc:
+    except (SimulationDiverged, FmuExportError, FmuSimulationError, FmuValidationError,
+            IdentificationFailed) as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         for problem in getattr(exc, "problems", None) or getattr(exc, "messages", ()):
             print(f"  - {problem}", file=sys.stderr)

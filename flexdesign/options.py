@@ -65,6 +65,8 @@ RULES_OF: dict[str, FieldInfo] = {
     "min_gain_margin": CHECK_CRITERIA["min_gain_margin_db"],
     "delay_samples": CHECK_CRITERIA["delay_samples"],
     "max_modes": CHECK_CRITERIA["max_modes"],
+    "estimate": FieldInfo("", "keys to estimate", "names"),
+    "starts": FieldInfo("", "solver starts", "count"),
 }
 
 
@@ -130,7 +132,8 @@ OPTIONS: dict[str, dict] = {
     "seed": _o(None, "S", {"tune": "seed of the CMA-ES search (default: the spec's seed)",
                          "robustness": "master seed of the draws (default: the uncertainty spec's seed)",
                          "compare": "master seed of the draws (default: the uncertainty spec's seed; "
-                                    "needs --uncertainty)"}),
+                                    "needs --uncertainty)",
+                         "identify": "seed of the spread starts (default 0)"}),
     "workers": _o(None, "N", "parallel workers: Dask LocalCluster of N processes, or a process pool "
                   "with --backend processes (default: serial)"),
     "backend": _o(None, ("dask", "processes"), "with --workers: Dask (default) or local process pool"),
@@ -155,6 +158,20 @@ OPTIONS: dict[str, dict] = {
                "file.py:Class) at its defaults or a config FILE.toml (its [controller]), each optionally "
                f"+SHAPER (lqg+zvd); default {','.join(D.COMPARE_LAWS)}"),
     "shaper": _o(None, ("zv", "zvd", "ei"), "shape every law's reference (designed from its own loop)"),
+    "data": _o(None, "LOG", "a rig log to fit (CSV or Parquet, one row per controller sample; its "
+               "layout: the [log] table in the TOML beside it, or --log-spec); repeat for several "
+               "logs", action="append", required=True),
+    "estimate": _o(None, "KEY,...", "keys to estimate, comma-separated: numbers of [plant], [drive], "
+                   "[friction] that are symbols of the model (plant.F_C, plant.J_h, plant.zeta_1, "
+                   "drive.tau_e, friction.sigma_0, ...) and gauge_offset", required=True),
+    "validate": _o(None, "LOG", "a log not used for fitting, starting at rest: the fit (NRMSE %%) of the "
+                   "start and the identified model on it; repeat for several", action="append"),
+    "log_spec": _o(None, "SPEC.toml", "the [log] table of every log (default: the TOML beside each "
+                   "log with its name, else columns t,u,theta,w0pp in s, V, rad, 1/m)"),
+    "starts": _o(None, "N", "solver starts: the config's values, then values spread around them; the "
+                 "lowest cost wins (default 1)"),
+    "uncertainty_out": _o(None, "SPEC.toml", "also write an uncertainty spec of the identified keys "
+                          "(the format robustness and tune read)"),
 }
 #: The check's criteria: library keyword -> option (check, robustness, tune, compare).
 CHECK = {"min_phase_margin_deg": "min_phase_margin", "min_gain_margin_db": "min_gain_margin",
