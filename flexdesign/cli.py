@@ -262,6 +262,17 @@ def _validate_fmu(args: argparse.Namespace) -> int:
     return EXIT_OK if report.passed else EXIT_FAILED
 
 
+def _excite(args: argparse.Namespace) -> int:
+    from flexdesign.analysis.excite import run_excite
+    out = _out(args)
+    excitation, paths = run_excite(load_params(args.config), out, flags=True, **_given(
+        args, keys="keys", duration="duration", band="band", amplitude="amplitude",
+        angle_range="angle_range", mode="mode", seed="seed"))
+    print(excitation.summary())
+    _wrote(paths)
+    return EXIT_OK
+
+
 def _export_ssp(args: argparse.Namespace) -> int:
     from flexdesign.fmu.ssp import export_ssp
     out = _out(args)
@@ -313,6 +324,12 @@ COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str, str, tuple[s
                      "flexdesign validate-fmu "
                      + out_default("export-fmu", _FMU_OUT, {"kind": "closed-loop"}),
                      ("file", "config", "duration=the runs")),
+    "excite": (_excite, "design an identification experiment for the configured arm: a voltage (open "
+               "loop) or a reference (closed loop), its plot, the predicted standard errors",
+               "flexdesign excite --duration 60 --band 0.5,80 --amplitude 3 --keys plant.F_C,"
+               "plant.F_V\n  flexdesign excite --mode closed-loop --amplitude 0.02",
+               ("config", "duration=the experiment", "band", "amplitude", "angle_range", "keys",
+                "mode", "seed", "out")),
     "export-ssp": (_export_ssp, "export the plant and controller FMUs, wired, with their parameters, as "
                    "an SSP", "flexdesign export-ssp", ("config", "fmi_version", "out=file:closed-loop.ssp")),
 }

@@ -6,6 +6,8 @@ Library functions take these as their keyword defaults; the command line's optio
 
 from __future__ import annotations
 
+import math
+
 __all__ = [
     "DURATION_S",
     "MIN_PHASE_MARGIN_DEG",
@@ -20,6 +22,15 @@ __all__ = [
     "COMPARE_LAWS",
     "UNCERTAINTY_RUNS",
     "UNCERTAINTY_SEED",
+    "EXCITE_BAND_LOW_HZ",
+    "EXCITE_BAND_MODE_FACTOR",
+    "EXCITE_AMPLITUDE_BREAKAWAY_FRACTION",
+    "EXCITE_REFERENCE_AMPLITUDE_RAD",
+    "EXCITE_REVERSAL_PERIOD_S",
+    "EXCITE_BREAKAWAY_FACTOR",
+    "EXCITE_ANGLE_RANGE_RAD",
+    "EXCITE_MODE",
+    "EXCITE_KEYS",
 ]
 
 #: Simulated time of one run, s: the paper's 30 s experiment (reproduce, studies, FMU references).
@@ -53,3 +64,32 @@ COMPARE_LAWS = ("adaptive", "pd_strain", "lqg")
 #: Runs of an uncertainty spec that states none, and its master seed.
 UNCERTAINTY_RUNS = 100
 UNCERTAINTY_SEED = 0
+
+# -- flexdesign excite: the identification experiment (flexdesign.analysis.excite, docs/excite.md) --
+#: Lowest frequency of the multisine, Hz (below it the slow reversals carry the signal).
+EXCITE_BAND_LOW_HZ = 0.5
+#: Highest frequency of the multisine: this factor times the configured arm's second free-hub
+#: natural frequency (its N-mode model, flexdesign.frequencies), so the band holds both modes the
+#: hub sees when it slides, and their upper flanks.
+EXCITE_BAND_MODE_FACTOR = 1.5
+#: Peak of the open-loop multisine: this fraction of the breakaway level F_C + F_SC, V.
+EXCITE_AMPLITUDE_BREAKAWAY_FRACTION = 0.5
+#: Peak of the closed-loop multisine on the reference, rad.
+EXCITE_REFERENCE_AMPLITUDE_RAD = 0.02
+#: Period of the slow reversals, s: the hub reverses every half period.
+EXCITE_REVERSAL_PERIOD_S = 5.0
+#: Peak of the open-loop reversals: this factor times the breakaway level F_C + F_SC (the hub
+#: breaks away near each peak and sticks again near each zero: through the Stribeck region twice
+#: per half period).
+EXCITE_BREAKAWAY_FACTOR = 1.1
+#: Hub-angle range the experiment stays within, rad, about the start angle 0: a quarter turn
+#: either way (the paper's move amplitude R = pi/2).
+EXCITE_ANGLE_RANGE_RAD = (-math.pi / 2, math.pi / 2)
+#: Open loop (a voltage) or closed loop (a reference for the configured law):
+#: :data:`flexdesign.schema.EXCITATION_MODE`.  The experiment lasts :data:`DURATION_S` unless
+#: told otherwise.
+EXCITE_MODE = "open-loop"
+#: Keys whose predicted standard errors the experiment reports unless told others: the friction
+#: law, the hub inertia and the damping of the two modes in the band.
+EXCITE_KEYS = ("plant.F_C", "plant.F_SC", "plant.F_V", "plant.theta_dot_s", "plant.J_h",
+               "plant.zeta_1", "plant.zeta_2")

@@ -19,7 +19,7 @@ from collections.abc import Callable, Mapping
 
 from . import defaults as D
 from .errors import ParameterError
-from .schema import CHECK_CRITERIA, DURATION, MAX_MODES, FieldInfo, from_text
+from .schema import CHECK_CRITERIA, DURATION, EXCITATION_MODE, MAX_MODES, FieldInfo, from_text
 
 __all__ = ["OPTIONS", "RULES_OF", "CHECK", "STUDY", "Parser", "add_option", "out_default", "EXIT_OK",
            "EXIT_FAILED", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED"]
@@ -65,6 +65,10 @@ RULES_OF: dict[str, FieldInfo] = {
     "min_gain_margin": CHECK_CRITERIA["min_gain_margin_db"],
     "delay_samples": CHECK_CRITERIA["delay_samples"],
     "max_modes": CHECK_CRITERIA["max_modes"],
+    "band": FieldInfo("Hz", "the multisine's band LOW,HIGH", "names"),
+    "amplitude": FieldInfo("V or rad", "peak of the multisine", "positive"),
+    "angle_range": FieldInfo("rad", "hub-angle range LOW,HIGH", "names"),
+    "keys": FieldInfo("", "keys to estimate", "names"),
 }
 
 
@@ -127,7 +131,9 @@ OPTIONS: dict[str, dict] = {
     "budget": _o(None, "EVALS", "gain sets to evaluate, at least the spec's population (one CMA-ES "
                  f"generation; >= {D.TUNE_MIN_POPULATION}, 10 for the built-in spec and the paper's "
                  "law) (default: the spec's budget; may be raised on --resume)"),
-    "seed": _o(None, "S", {"tune": "seed of the CMA-ES search (default: the spec's seed)",
+    "seed": _o(None, "S", {"excite": "where the multisine starts in its period, a circular shift "
+                                     "(default 0; the same seed, the same signal)",
+                           "tune": "seed of the CMA-ES search (default: the spec's seed)",
                          "robustness": "master seed of the draws (default: the uncertainty spec's seed)",
                          "compare": "master seed of the draws (default: the uncertainty spec's seed; "
                                     "needs --uncertainty)"}),
@@ -155,6 +161,20 @@ OPTIONS: dict[str, dict] = {
                "file.py:Class) at its defaults or a config FILE.toml (its [controller]), each optionally "
                f"+SHAPER (lqg+zvd); default {','.join(D.COMPARE_LAWS)}"),
     "shaper": _o(None, ("zv", "zvd", "ei"), "shape every law's reference (designed from its own loop)"),
+    "band": _o(None, "LOW,HIGH", f"band of the multisine, Hz, below the Nyquist frequency (default "
+               f"{D.EXCITE_BAND_LOW_HZ:g} to {D.EXCITE_BAND_MODE_FACTOR:g} x the arm's second "
+               "free-hub natural frequency)"),
+    "amplitude": _o(None, "A", "peak of the multisine: V open loop (default "
+                    f"{D.EXCITE_AMPLITUDE_BREAKAWAY_FRACTION:g} x the breakaway level F_C + F_SC), "
+                    f"rad closed loop (default {D.EXCITE_REFERENCE_AMPLITUDE_RAD:g})"),
+    "angle_range": _o(None, "LOW,HIGH", "hub-angle range the experiment stays within, rad, about "
+                      "the start angle 0 (default "
+                      f"{D.EXCITE_ANGLE_RANGE_RAD[0]:.4g},{D.EXCITE_ANGLE_RANGE_RAD[1]:.4g}; a "
+                      "negative LOW is written --angle-range=LOW,HIGH)"),
+    "keys": _o(None, "KEY,...", "keys whose predicted standard errors are reported, dotted config "
+               f"names (default {','.join(D.EXCITE_KEYS)})"),
+    "mode": _o(None, EXCITATION_MODE.choices, "a voltage to apply open loop (default) or a "
+               "reference for the configured law (for an arm that must not run open loop)"),
 }
 #: The check's criteria: library keyword -> option (check, robustness, tune, compare).
 CHECK = {"min_phase_margin_deg": "min_phase_margin", "min_gain_margin_db": "min_gain_margin",

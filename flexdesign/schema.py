@@ -38,6 +38,7 @@ __all__ = [
     "MAX_MODES",
     "CHECK_CRITERIA",
     "DURATION",
+    "EXCITATION_MODE",
     "FieldInfo",
     "field_info",
     "rule_text",
@@ -152,6 +153,13 @@ CHECK_CRITERIA: dict[str, FieldInfo] = {
 #: The simulated time of a run (:func:`flexdesign.simulate.simulate`, the batch engine, a tuning
 #: spec, the command line's ``--duration``); its default is :data:`flexdesign.defaults.DURATION_S`.
 DURATION = FieldInfo("s", "simulated time of a run", "positive")
+
+
+#: The modes of an identification experiment (:func:`flexdesign.analysis.excite.design_excitation`,
+#: ``flexdesign excite --mode``); the default is :data:`flexdesign.defaults.EXCITE_MODE`.
+EXCITATION_MODE = FieldInfo("", "the experiment's mode: a voltage to apply open loop, or a "
+                            "reference for the configured law", "choice",
+                            choices=("open-loop", "closed-loop"))
 
 
 def field_info(cls: type, name: str) -> FieldInfo:
