@@ -622,13 +622,12 @@ def predicted_standard_errors(params: ParameterSet, excitation: Excitation, *,
     if excitation.mode != "open-loop":
         return None
     try:
-        from . import identify
-    except ImportError:
+        from .identify import predicted_errors
+    except ModuleNotFoundError as exc:   # the estimator's module itself, not one it imports
+        if exc.name != f"{__package__}.identify":
+            raise
         return None
-    predict = getattr(identify, "predicted_errors", None)
-    if predict is None:
-        return None
-    return dict(predict(params, t=excitation.t, u=excitation.u, keys=tuple(keys)))
+    return dict(predicted_errors(params, t=excitation.t, u=excitation.u, keys=tuple(keys)))
 
 
 # -- the plot and the files --------------------------------------------------------------------------------

@@ -264,8 +264,6 @@ def test_the_predicted_errors_come_from_the_estimator_with_the_experiment(tmp_pa
                                                                          monkeypatch, short):
     """The seam: excite.json holds what flexdesign.analysis.identify.predicted_errors returns for
     the experiment's t and u (a stand-in module here)."""
-    import flexdesign.analysis as analysis
-
     calls = []
 
     def predicted_errors(params, *, t, u, keys):
@@ -275,7 +273,6 @@ def test_the_predicted_errors_come_from_the_estimator_with_the_experiment(tmp_pa
     fake = types.ModuleType("flexdesign.analysis.identify")
     fake.predicted_errors = predicted_errors
     monkeypatch.setitem(sys.modules, "flexdesign.analysis.identify", fake)
-    monkeypatch.setattr(analysis, "identify", fake, raising=False)
     assert _run(tmp_path, "--keys", "plant.F_C,plant.F_V") == 0
     (t, u, keys), = calls
     np.testing.assert_array_equal(u, short.u)
