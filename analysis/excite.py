@@ -19,7 +19,8 @@ The signal is the sum of two parts:
   slightly above the breakaway level F_C + F_SC, so that the hub breaks away near each peak,
   slides, slows through the Stribeck region and sticks near each zero, in both directions
   (F_C, F_SC, theta_dot_s, F_V); closed loop, a sine of the reference over most of the angle
-  range (the hub slowly through zero velocity at each reversal).
+  range (the hub slowly through zero velocity at each reversal), the whole reference faded in
+  from the start angle 0 over the first ``_FADE_IN_S`` (a raised cosine).
 
 Open loop, the configured arm (ideal sensors, its drive) is simulated with the loop's own
 plant step (:attr:`flexdesign.closedloop.SampledLoop.parts`: ``loop.substeps`` RK4 sub-steps
@@ -148,6 +149,8 @@ class Excitation:
         (:attr:`theta_d` is the reference for the configured law).
     t : ndarray
         Sample times, s (the controller's sampling period).
+    sample_rate : float
+        ``sensors.sample_rate``, Hz.
     u : ndarray or None
         Voltage, V (open loop).
     theta_d : ndarray or None
@@ -180,6 +183,7 @@ class Excitation:
 
     mode: str
     t: np.ndarray
+    sample_rate: float
     u: np.ndarray | None
     theta_d: np.ndarray | None
     multisine: Multisine
@@ -204,9 +208,9 @@ class Excitation:
     def summary(self) -> str:
         """A few lines: the signal, the checks, what was adjusted."""
         ms = self.multisine
-        head = (f"excite ({self.mode}): {self.duration:g} s at {1 / self.t[1]:g} Hz; multisine "
+        head = (f"excite ({self.mode}): {self.duration:g} s at {self.sample_rate:g} Hz; multisine "
                 f"{len(ms.frequencies)} lines {ms.frequencies[0]:g}-{ms.frequencies[-1]:g} Hz "
-                f"(every {1 / ms.period:g} Hz, {round(self.duration / ms.period)} periods), peak "
+                f"(every {1 / ms.period:g} Hz, {len(self.t) // ms.samples} periods), peak "
                 f"{self.amplitude:.3g} {self.unit}; reversals every {self.reversal_period / 2:g} "
                 f"s, peak {self.reversal_peak:.3g} {self.unit}")
         lines = [head] + [f"  checked: {c}" for c in self.checks]
@@ -225,12 +229,12 @@ class Excitation:
         """The settings and the signal's facts (JSON-ready, no time series)."""
         sig = self.signal
         out = {
-            "mode": self.mode, "duration_s": self.duration, "sample_rate_hz": 1 / self.t[1],
+            "mode": self.mode, "duration_s": self.duration, "sample_rate_hz": self.sample_rate,
             "samples": len(self.t), "seed": self.seed, "band_hz": list(self.band),
             "angle_range_rad": list(self.angle_range),
             "multisine": {"amplitude": self.amplitude, "unit": self.unit,
                           "period_s": self.multisine.period,
-                          "periods": round(self.duration / self.multisine.period),
+                          "periods": len(self.t) // self.multisine.samples,
                           "lines": len(self.multisine.frequencies),
                           "line_spacing_hz": 1 / self.multisine.period,
                           "lowest_hz": float(self.multisine.frequencies[0]),
@@ -247,6 +251,8 @@ class Excitation:
                                        "clamped_hub": list(self.clamped_hub_hz)},
             "checks": list(self.checks), "adjustments": list(self.adjustments),
         }
+        if self.mode == "closed-loop":
+            out["reference_fade_in_s"] = _FADE_IN_S
         if self.theta is not None:
             out["simulated_hub_angle_rad"] = {"min": float(self.theta.min()),
                                               "max": float(self.theta.max()),
@@ -580,7 +586,7 @@ def design_excitation(params: ParameterSet, *, duration: float = D.DURATION_S,
                       "tracking error, not simulated here)")
     checks.append(f"multisine crest factor {ms.crest_factor:.3f} (Schroeder phases; bound "
                   f"{CREST_FACTOR_BOUND:g})")
-    return Excitation(mode=mode, t=t, u=u, theta_d=theta_d, multisine=ms, reversal=reversal,
+    return Excitation(mode=mode, t=t, sample_rate=fs, u=u, theta_d=theta_d, multisine=ms, reversal=reversal,
                       duration=n / fs, band=band, amplitude=amplitude, angle_range=angle_range,
                       seed=seed, reversal_peak=float(rev_peak), reversal_period=float(rev_period),
                       reversal_scales=tuple(scales), theta=theta, sliding_fraction=sliding,
