@@ -715,8 +715,11 @@ def write_excitation(excitation: Excitation, out_dir: str | Path, *, params: Par
     note = (None if errors is not None else "closed loop: the prediction is of the open-loop "
             "experiment" if exc.mode != "open-loop" else
             "flexdesign.analysis.identify.predicted_errors is not installed")
+    use = (f"open loop: flexdesign run --voltage {csv.name}" if exc.mode == "open-loop" else
+           f'closed loop with the configured law: [trajectory] kind = "file", file = "{csv.name}"')
     data = exc.as_dict() | {"config": params.name, "signal_file": csv.name,
-                            "signal_columns": {"t": "s", column: exc.unit}, "keys": list(keys),
+                            "signal_columns": {"t": "s", column: exc.unit}, "use": use,
+                            "keys": list(keys),
                             "predicted_standard_errors": errors,
                             "predicted_standard_errors_note": note}
     return [csv, png, write_json(out / "excite.json", data)]
