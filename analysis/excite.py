@@ -59,8 +59,10 @@ from flexdesign.compile import compile_function
 from flexdesign.errors import ParameterError
 from flexdesign.files import atomic_path, write_json
 from flexdesign.frequencies import natural_frequencies
-from flexdesign.params import ParameterSet, key_info
-from flexdesign.schema import EXCITATION_MODE, NUMERIC_RULES, check
+from flexdesign.params import ParameterSet
+from flexdesign.schema import EXCITATION_MODE, check
+
+from .identify import estimation_keys, predicted_errors
 
 __all__ = ["CREST_FACTOR_BOUND", "MODES", "Multisine", "Excitation", "default_band",
            "schroeder_multisine", "open_loop_response", "design_excitation", "check_keys",
@@ -599,23 +601,19 @@ def design_excitation(params: ParameterSet, *, duration: float = D.DURATION_S,
 
 def check_keys(params: ParameterSet, keys: Sequence[str] | None, *,
                flags: bool = False) -> tuple[str, ...]:
-    """The keys to estimate (default ``EXCITE_KEYS``), each a numeric key of the parameter set.
+    """The keys to estimate (default ``EXCITE_KEYS``), each one the estimator can estimate
+    (:func:`flexdesign.analysis.identify.estimation_keys`).
 
     Raises
     ------
     ParameterError
-        An unknown key (with the closest known one) or one that is not a number.
+        An unknown key (with the closest known one) or one the model cannot estimate.
     """
     keys = D.EXCITE_KEYS if keys is None else tuple(keys)
-    where = _name("keys", flags)
-    for key in keys:
-        try:
-            info = key_info(params, key)
-        except ParameterError as exc:
-            raise ParameterError(f"{where}: {exc}") from None
-        if info.rule not in NUMERIC_RULES:
-            raise ParameterError(f"{where}: {key}: must be a numeric key to be estimated (its "
-                                 f"rule is {info.rule!r})")
+    try:
+        estimation_keys(params, keys)
+    except ParameterError as exc:
+        raise ParameterError(f"{_name('keys', flags)}: {exc}") from None
     return keys
 
 
@@ -623,15 +621,9 @@ def predicted_standard_errors(params: ParameterSet, excitation: Excitation, *,
                               keys: Sequence[str]) -> dict[str, float] | None:
     """Predicted standard errors of ``keys`` for the open-loop experiment, from the Fisher
     information of the model at the configured values with the configured sensor noise
-    (``flexdesign.analysis.identify.predicted_errors``); None when that estimator is not
-    installed or the experiment is closed loop (the prediction is the open loop's)."""
+    (:func:`flexdesign.analysis.identify.predicted_errors`); None when the experiment is closed
+    loop (the prediction is the open loop's)."""
     if excitation.mode != "open-loop":
-        return None
-    try:
-        from .identify import predicted_errors
-    except ModuleNotFoundError as exc:   # the estimator's module itself, not one it imports
-        if exc.name != f"{__package__}.identify":
-            raise
         return None
     return dict(predicted_errors(params, t=excitation.t, u=excitation.u, keys=tuple(keys)))
 
@@ -713,8 +705,7 @@ def write_excitation(excitation: Excitation, out_dir: str | Path, *, params: Par
     plt.close(fig)
     errors = predicted_standard_errors(params, exc, keys=keys)
     note = (None if errors is not None else "closed loop: the prediction is of the open-loop "
-            "experiment" if exc.mode != "open-loop" else
-            "flexdesign.analysis.identify.predicted_errors is not installed")
+            "experiment")
     use = (f"open loop: flexdesign run --voltage {csv.name}" if exc.mode == "open-loop" else
            f'closed loop with the configured law: [trajectory] kind = "file", file = "{csv.name}"')
     data = exc.as_dict() | {"config": params.name, "signal_file": csv.name,

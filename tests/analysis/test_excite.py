@@ -6,8 +6,6 @@ line's refusals."""
 from __future__ import annotations
 
 import json
-import sys
-import types
 
 import numpy as np
 import pytest
@@ -207,7 +205,7 @@ def test_keys_are_numeric_keys_of_the_parameter_set(params):
     with pytest.raises(ParameterError, match=r"keys: plant.F_X: unknown key \(did you mean "
                                              r"'plant.F_"):
         check_keys(params, ["plant.F_C", "plant.F_X"])
-    with pytest.raises(ParameterError, match=r"--keys: friction.model: must be a numeric key"):
+    with pytest.raises(ParameterError, match=r"--keys: friction.model: cannot be estimated"):
         check_keys(params, ["friction.model"], flags=True)
 
 
@@ -260,36 +258,15 @@ def test_closed_loop_writes_the_reference_file(tmp_path, capsys):
         facts["predicted_standard_errors_note"]
 
 
-def test_the_predicted_errors_come_from_the_estimator_with_the_experiment(tmp_path, capsys,
-                                                                         monkeypatch, short):
-    """The seam: excite.json holds what flexdesign.analysis.identify.predicted_errors returns for
-    the experiment's t and u (a stand-in module here)."""
-    calls = []
-
-    def predicted_errors(params, *, t, u, keys):
-        calls.append((t, u, keys))
-        return {k: 0.01 * (i + 1) for i, k in enumerate(keys)}
-
-    fake = types.ModuleType("flexdesign.analysis.identify")
-    fake.predicted_errors = predicted_errors
-    monkeypatch.setitem(sys.modules, "flexdesign.analysis.identify", fake)
-    assert _run(tmp_path, "--keys", "plant.F_C,plant.F_V") == 0
-    (t, u, keys), = calls
-    np.testing.assert_array_equal(u, short.u)
-    np.testing.assert_array_equal(t, short.t)
-    assert keys == ("plant.F_C", "plant.F_V")
-    facts = json.loads((tmp_path / "x" / "excite.json").read_text())
-    assert facts["predicted_standard_errors"] == {"plant.F_C": 0.01, "plant.F_V": 0.02}
-
-
-@pytest.mark.xfail(strict=True, reason="flexdesign.analysis.identify.predicted_errors is the "
-                   "estimator's (issue 25, item 4), not on this branch yet: flip when it lands")
 def test_excite_json_holds_the_predicted_standard_errors_of_the_keys(tmp_path, capsys):
     keys = ["plant.F_C", "plant.F_SC", "plant.F_V", "plant.J_h"]
     assert _run(tmp_path, "--keys", ",".join(keys)) == 0
     errors = json.loads((tmp_path / "x" / "excite.json").read_text())["predicted_standard_errors"]
     assert set(errors) == set(keys)
     assert all(np.isfinite(v) and v > 0 for v in errors.values())
+    # the balanced reversals slide the hub in both directions: the friction levels are pinned
+    # to a fraction of a percent of the preset's (F_C = 5.47 V, F_V = 0.96 V.s/rad)
+    assert errors["plant.F_C"] < 0.01 * 5.47 and errors["plant.F_V"] < 0.01 * 0.96
 
 
 @pytest.mark.parametrize("argv, message", [
