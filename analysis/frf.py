@@ -85,6 +85,9 @@ __all__ = [
 OUTPUTS: dict[str, str] = {"theta_dot": "rad/(V.s)", "w0pp": "1/(V.m)", "theta": "rad/V"}
 #: Input PSD, relative to its largest, below which a bin is drawn as not excited (:func:`frf_plot`).
 _QUIET = 1e-6
+#: A peak is read as a mode only where the input's power is at least this fraction of its largest
+#: (inside the excited band; beyond it the output is noise).
+_EXCITED = 1e-5
 #: Largest step of a log's time column relative to its median step that still counts as uniform.
 _JITTER = 0.01
 
@@ -399,8 +402,9 @@ def modal_estimates(frf: FrfEstimate, *, bands: Sequence[tuple[float, float]] | 
     bands : sequence of (f_lo, f_hi), optional
         One mode per band, Hz: the highest |H| in the band, fitted over the band.  Default: every
         peak of |H| that stands 6 dB above its surroundings (:func:`scipy.signal.find_peaks`
-        prominence) with a coherence of at least ``min_coherence``, fitted over the bins around it
-        down to half its magnitude.
+        prominence) with a mean coherence of at least ``min_coherence`` over its five bins, inside
+        the excited band (input power at least 1e-5 of its largest), fitted over the bins around
+        it down to half its magnitude.
     min_coherence : float
         Least coherence at a peak (default :data:`~flexdesign.defaults.FRF_MIN_COHERENCE`).
     method : {"fit", "half_power"}
@@ -426,8 +430,12 @@ def modal_estimates(frf: FrfEstimate, *, bands: Sequence[tuple[float, float]] | 
     candidates: list[tuple[int, int, int, int | None]] = []  # (peak, lo, hi, band index)
     if bands is None:
         peaks, _ = signal.find_peaks(np.log(np.maximum(mag, 1e-300)), prominence=np.log(2))
+        psd = frf.input_psd if frf.input_psd is not None else np.ones_like(f)
         for k in peaks:
-            if k >= 4 and k <= last - 4 and frf.coherence[k] >= min_coherence:
+            # a mode is read where the input drives the output: coherent around the peak (not one
+            # lucky bin of noise) and inside the excited band
+            if (k >= 4 and k <= last - 4 and frf.coherence[k - 2:k + 3].mean() >= min_coherence
+                    and psd[k] >= _EXCITED * psd.max()):
                 a, b = _band_around(mag, int(k), 1, last)
                 candidates.append((int(k), a, b, None))
     else:

@@ -47,6 +47,9 @@ __all__ = ["IdentifyReport", "identified_params", "identify_report", "write_iden
 
 #: The logged channels: name, unit, what.
 CHANNELS = (("theta", "rad", "hub angle"), ("w0pp", "1/m", "gauge curvature"))
+#: The angle's residual is quantisation-limited (its whiteness test not counted) while its RMS is
+#: below this many times the quantisation's standard deviation Delta / sqrt(12).
+QUANTISATION_LIMITED = 2.0
 #: Truncation of the normals of an uncertainty spec, in standard errors on each side.
 TRUNCATION_SE = 4.0
 
@@ -91,8 +94,11 @@ class IdentifyReport:
                              f"{log['fit_percent']['start'][c]:.1f} %)" for c, _, _ in CHANNELS)
             lines.append(f"  validation on {log['name']}: {fits}")
         white = d["whiteness"]
-        bad = [c for c, w in white.items() if not w["white"]]
-        lines.append("  residuals: " + ("white (Ljung-Box, all channels)" if not bad else
+        bad = [c for c, w in white.items() if not w["white"] and w["counts"]]
+        limited = [c for c, w in white.items() if not w["counts"]]
+        lines.append("  residuals: " + ("white (Ljung-Box" + (
+            f"; {', '.join(limited)} within its quantisation, not tested)" if limited else ")")
+            if not bad else
                                          "NOT white in " + ", ".join(
                                              f"{c} (p = {white[c]['p_value']:.2g})" for c in bad)
                                          + ": the model misses something the data hold "
@@ -133,6 +139,10 @@ def identify_report(params: ParameterSet, ident: Identification, records: list[R
                      "initial_state": x0.tolist(), "fit_percent": _fits(rec, start, fitted)})
         series.append({"record": rec, "start": start, "identified": fitted})
     tests = {c: whiteness(np.concatenate(r)) for c, r in residual.items()}
+    # the encoder's quantisation error follows the angle, so it is not white however right the
+    # model: the angle's test counts only where its residual is beyond the quantisation's
+    rms = {c: float(np.sqrt(np.mean(np.concatenate(r) ** 2))) for c, r in residual.items()}
+    counts = {"theta": rms["theta"] > QUANTISATION_LIMITED * ident.noise[0], "w0pp": True}
     validation = []
     for rec in validate or []:
         start = simulate_record(params, rec)
@@ -160,7 +170,9 @@ def identify_report(params: ParameterSet, ident: Identification, records: list[R
         "logs": logs,
         "whiteness": {c: {"white": bool(w.white), "p_value": float(w.p_value),
                           "ljung_box": float(w.ljung_box), "lags": int(w.lags[-1]),
-                          "outside_band": float(w.outside)} for c, w in tests.items()},
+                          "outside_band": float(w.outside), "residual_rms": rms[c],
+                          "counts": bool(counts[c])} for c, w in tests.items()},
+        "residuals_white": all(w.white for c, w in tests.items() if counts[c]),
         "modes": {"data": [_mode(m) for m in modes_data],
                   "start": [_mode(m) for m in model_modes(params)],
                   "identified": [_mode(m) for m in model_modes(final)]},
