@@ -73,9 +73,12 @@ from ..compile import compile_function
 from ..defaults import (
     IDENTIFY_CLUSTER_S,
     IDENTIFY_INTERVAL_S,
+    IDENTIFY_MAX_DEFECT,
     IDENTIFY_MAX_ITERATIONS,
+    IDENTIFY_MAX_REFINEMENTS,
     IDENTIFY_MAX_RELATIVE_ERROR,
     IDENTIFY_REGULARISATION,
+    IDENTIFY_SETTLED,
 )
 from ..errors import ParameterError
 from ..params import ParameterSet, key_info
@@ -170,7 +173,7 @@ def estimation_keys(params: ParameterSet, keys: Sequence[str], *,
                                  f"{did_you_mean(key, options)}")
         start = float(model_values[name])  # the model's value (plant.zeta_i unset: plant.zeta)
         low = info.min if info.min is not None else -math.inf
-        if info.min_exclusive:
+        if info.min_exclusive or name == "tau_e":  # tau_e = 0 is another structure (no lag)
             low = max(low, 1e-9 * max(abs(start), 1.0))
         high = info.max if info.max is not None else math.inf
         out.append(EstimatedKey(key, name, info.unit, start, low, high))
@@ -278,6 +281,16 @@ def _sensitivity_function(loop: SampledLoop, symbols: tuple[str, ...]) -> ca.Fun
                         ["xS", "u", "theta", "p"], ["xS_next", "y_dy"])
         return compile_function(g, what="the identification's sensitivities")
     return _SENSITIVITY.get((loop.key, symbols), build)
+
+
+_ACCUMULATED: LruCache[ca.Function] = LruCache(
+    "identify.accumulated", maxsize=16,
+    holds="a sample Function accumulated over n samples (building one costs ~1 s per 10^4)")
+
+
+def _accumulated(f: ca.Function, n: int, key: tuple) -> ca.Function:
+    """``f.mapaccum(n)``, built once per (what ``f`` is, ``n``): ``key`` names ``f``."""
+    return _ACCUMULATED.get((*key, n), lambda: f.mapaccum(f"{f.name()}_acc{n}", n))
 
 
 def _trajectory_function(f: ca.Function, n: int) -> ca.Function:
@@ -402,7 +415,7 @@ def simulate_record(params: ParameterSet, record: RigLog, *, x0: np.ndarray | No
     th = _theta(keys, [values[k.key] for k in keys] if values else None)
     f = _sample_function(loop, tuple(k.symbol for k in keys))
     x0 = _rest_state(loop, float(record.theta[0])) if x0 is None else np.asarray(x0, float)
-    sim = f.mapaccum(len(record))
+    sim = _accumulated(f, len(record), ("sample", loop.key, tuple(k.symbol for k in keys)))
     _, ys = sim(x0, record.u[None, :], th, _parameter_vector(loop, params))
     return np.asarray(ys)
 
@@ -452,12 +465,14 @@ def _build_problem(loop: SampledLoop, f: ca.Function, keys: Sequence[EstimatedKe
     hess = lam_f * (ca.mtimes(jr.T, jr) / n_r
                     + IDENTIFY_REGULARISATION * ca.MX.eye(w.numel()))
     hess_lag = ca.Function("nlp_hess_l", [w, ca.MX.sym("p", 0), lam_f, lam_g], [ca.triu(hess)])
-    opts = {"hess_lag": hess_lag, "print_time": False,
-            "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": 1e-8,
-                      "nlp_scaling_method": "none", "acceptable_tol": 1e6,
-                      "acceptable_obj_change_tol": 1e-9, "acceptable_iter": 4,
-                      "mu_strategy": "adaptive", "watchdog_shortened_iter_trigger": 2,
-                      "acceptable_constr_viol_tol": 1e-6}}
+    # stop as soon as the cost has settled with the intervals nearly joined: the single-shooting
+    # phase (:func:`_refine`) finishes from there
+    ipopt = {"print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": 1e-8,
+             "nlp_scaling_method": "none", "mu_strategy": "adaptive",
+             "acceptable_tol": 1e10, "acceptable_dual_inf_tol": 1e10,
+             "acceptable_compl_inf_tol": 1e10, "acceptable_obj_change_tol": 1e-4,
+             "acceptable_constr_viol_tol": IDENTIFY_MAX_DEFECT / 5, "acceptable_iter": 2}
+    opts = {"hess_lag": hess_lag, "print_time": False, "ipopt": ipopt}
     solver = ca.nlpsol("identify", "ipopt", {"x": w, "f": 0.5 * ca.sumsqr(r) / n_r, "g": g}, opts)
     lbx = np.full(w.numel(), -np.inf)
     ubx = np.full(w.numel(), np.inf)
@@ -468,10 +483,10 @@ def _build_problem(loop: SampledLoop, f: ca.Function, keys: Sequence[EstimatedKe
 
 
 def _initial_nodes(f: ca.Function, rec: RigLog, x0: np.ndarray, th: np.ndarray, p: np.ndarray,
-                   interval: int) -> np.ndarray:
+                   interval: int, key: tuple) -> np.ndarray:
     """Node states on the start model's path, with the measured angle (nx x m)."""
     m = len(rec) // interval
-    xs, _ = f.mapaccum(m * interval)(x0, rec.u[None, :m * interval], th, p)
+    xs, _ = _accumulated(f, m * interval, key)(x0, rec.u[None, :m * interval], th, p)
     xs = np.hstack([x0[:, None], np.asarray(xs)[:, :m * interval - 1]])
     nodes = xs[:, ::interval][:, :m].copy()
     nodes[0] = rec.theta[:m * interval:interval]
@@ -486,7 +501,7 @@ def _sensitivity(loop: SampledLoop, symbols: tuple[str, ...], rec: RigLog, x0: n
     g = _sensitivity_function(loop, symbols)
     nx, nt, n = loop.n_plant, len(symbols), len(rec)
     start = np.concatenate([x0, np.hstack([np.zeros((nx, nt)), np.eye(nx)]).T.ravel()])
-    _, out = g.mapaccum(n)(start, rec.u[None, :], th, p)
+    _, out = _accumulated(g, n, ("sensitivity", loop.key, symbols))(start, rec.u[None, :], th, p)
     out = np.asarray(out)
     ys = out[:2]
     dy = out[2:].reshape(nt + nx, 2, n)   # vec of the 2 x (nt + nx) matrix, column-major
@@ -625,7 +640,8 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
     f = _sample_function(loop, symbols)
     th0 = _theta(est)
     x0s = [_rest_state(loop, float(r.theta[0])) for r in records]
-    paths = [np.asarray(f.mapaccum(len(r))(x0, r.u[None, :], th0, p)[0]) for r, x0 in
+    key = ("sample", loop.key, symbols)
+    paths = [np.asarray(_accumulated(f, len(r), key)(x0, r.u[None, :], th0, p)[0]) for r, x0 in
              zip(records, x0s, strict=True)]
     state_scale = np.maximum(np.max([np.abs(x).max(axis=1) for x in paths], axis=0), 1e-6)
     problem = _build_problem(loop, f, est, records, p, sigma, state_scale, interval,
@@ -633,39 +649,37 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
     scale = np.array([k.scale for k in est])
     best = None
     candidates = _starts(est, max(1, int(starts)), seed)
+    statuses = []
     for i, th_start in enumerate(candidates):
         note(f"identify: start {i + 1} of {len(candidates)}")
-        nodes = [(_initial_nodes(f, r, x0, th_start, p, interval) / state_scale[:, None])
+        nodes = [(_initial_nodes(f, r, x0, th_start, p, interval, key) / state_scale[:, None])
                  for r, x0 in zip(records, x0s, strict=True)]
         w0 = np.concatenate([th_start / scale] + [n.T.ravel() for n in nodes])
         sol = problem.solver(x0=w0, lbx=problem.lbx, ubx=problem.ubx, lbg=0, ubg=0)
         stats = problem.solver.stats()
-        ok = stats["return_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-        cost = float(problem.cost(sol["x"]))
-        if ok and (best is None or cost < best[0]):
-            start_cost = float(problem.cost(w0))
-            best = (cost, np.asarray(sol["x"]).ravel(), stats, start_cost)
+        w = np.asarray(sol["x"]).ravel()
+        defect = float(np.max(np.abs(np.asarray(sol["g"])), initial=0.0))
+        statuses.append(f"{stats['return_status']}, largest defect {defect:.2g}")
+        if not np.all(np.isfinite(w)) or defect > IDENTIFY_MAX_DEFECT:
+            continue
+        theta_ms = w[:len(est)] * scale
+        init, off = [], len(est)
+        for m in problem.node_counts:
+            init.append(w[off:off + loop.n_plant] * state_scale)
+            off += m * loop.n_plant
+        refined = _refine(loop, symbols, est, records, theta_ms, init, p, sigma, state_scale)
+        if refined is None:
+            statuses[-1] += "; the single-shooting refinement did not converge"
+            continue
+        if best is None or refined[0] < best[0]:
+            best = (*refined, stats, float(problem.cost(w0)))
     if best is None:
         raise IdentificationFailed(f"identify: the solver did not converge from any of "
-                                   f"{len(candidates)} start(s) (last status: "
-                                   f"{stats['return_status']}); nothing was written.  Try more "
-                                   "--starts, a start config nearer the arm, or a longer log")
-    cost, w, stats, start_cost = best
-    theta = w[:len(est)] * scale
-    # initial states of each log (first node), then the error bars by single shooting
-    off, init = len(est), []
-    for m in problem.node_counts:
-        init.append(w[off:off + loop.n_plant] * state_scale)
-        off += m * loop.n_plant
-    blocks, residuals = [], []
-    for rec, x0 in zip(records, init, strict=True):
-        ys, jac = _sensitivity(loop, symbols, rec, x0, theta, p)
-        weights = np.repeat(sigma[None, :], len(rec), axis=0).ravel()
-        blocks.append(jac / weights[:, None])
-        residuals.append(((ys - np.vstack([rec.theta, rec.gauge])).T.ravel()) / weights)
-    r_all = np.concatenate(residuals)
+                                   f"{len(candidates)} start(s) ({'; '.join(statuses)}); nothing "
+                                   "was written.  Try more --starts, a start config nearer the "
+                                   "arm, or a longer log")
+    cost, theta, init, jac_all, r_all, n_refine, stats, start_cost = best
     variance = float(r_all @ r_all) / max(r_all.size - len(est), 1)
-    jac_all = _stack(blocks, len(est), loop.n_plant)
     se, corr, sv = _covariance(est, jac_all, len(est), residual=r_all,
                                cluster_rows=2 * max(1, int(round(IDENTIFY_CLUSTER_S
                                                                  / loop.period))))
@@ -674,9 +688,80 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
         keys=est, estimate=theta, standard_error=se, correlation=corr, singular_values=sv,
         unidentifiable=_unidentifiable(est, theta, se, corr), cost=cost, start_cost=start_cost,
         variance_factor=variance, samples=sum(len(r) for r in records),
-        iterations=int(stats["iter_count"]), starts=len(candidates),
+        iterations=int(stats["iter_count"]) + n_refine, starts=len(candidates),
         wall_time_s=time.perf_counter() - begin, initial_states=tuple(init),
         status=str(stats["return_status"]), noise=sigma, standard_error_white=se_white)
+
+
+#: Evaluations over which the refinement's cost must have settled when it runs out of them.
+_SETTLE = 8
+
+
+def _residuals(loop: SampledLoop, symbols: tuple[str, ...], records: Sequence[RigLog],
+               theta: np.ndarray, init: Sequence[np.ndarray], p: np.ndarray,
+               sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted residuals of all logs by single shooting from their initial states, and their
+    sensitivities (columns: theta, then each log's initial state)."""
+    blocks, residuals = [], []
+    for rec, x0 in zip(records, init, strict=True):
+        ys, jac = _sensitivity(loop, symbols, rec, x0, theta, p)
+        weights = np.repeat(sigma[None, :], len(rec), axis=0).ravel()
+        blocks.append(jac / weights[:, None])
+        residuals.append(((ys - np.vstack([rec.theta, rec.gauge])).T.ravel()) / weights)
+    return np.concatenate(residuals), _stack(blocks, len(theta), loop.n_plant)
+
+
+def _refine(loop: SampledLoop, symbols: tuple[str, ...], keys: Sequence[EstimatedKey],
+            records: Sequence[RigLog], theta: np.ndarray, init: Sequence[np.ndarray],
+            p: np.ndarray, sigma: np.ndarray, state_scale: np.ndarray):
+    """Phase two: the single-shooting least-squares problem in the keys and the logs' initial
+    states, from the multiple-shooting solution (SciPy's trust-region reflective method with the
+    model's exact sensitivities).  Multiple shooting brings the estimate near the optimum however
+    far the start; near it, where stick-slip makes the continuity constraints hard to close to
+    the last digit, the single-shooting problem has no constraints left to close.  Returns
+    (cost, theta, initial states, sensitivities, residuals, evaluations) or None."""
+    from scipy.optimize import least_squares
+
+    n_t, nx = len(keys), loop.n_plant
+    scale = np.array([k.scale for k in keys])
+    col = np.concatenate([scale, np.tile(state_scale, len(records))])
+    memo: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+    costs: list[float] = []
+
+    def split(z: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+        v = z * col
+        return v[:n_t], [v[n_t + j * nx:n_t + (j + 1) * nx] for j in range(len(records))]
+
+    def evaluate(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = z.tobytes()
+        if key not in memo:
+            memo.clear()
+            th, x0 = split(z)
+            memo[key] = _residuals(loop, symbols, records, th, x0, p, sigma)
+            costs.append(0.5 * float(memo[key][0] @ memo[key][0]))
+        return memo[key]
+
+    lower = np.concatenate([[k.lower for k in keys], np.full(nx * len(records), -np.inf)]) / col
+    upper = np.concatenate([[k.upper for k in keys], np.full(nx * len(records), np.inf)]) / col
+    z0 = np.clip(np.concatenate([theta, *init]) / col, lower, upper)
+    inside = np.isfinite(lower) & (z0 <= lower)
+    z0[inside] = lower[inside] + 1e-9 * np.maximum(np.abs(lower[inside]), 1.0)
+    # the cost's derivative jumps where a sample crosses the stick band, so its gradient never
+    # vanishes at the optimum: the refinement ends when its steps or its gains become negligible
+    try:
+        sol = least_squares(lambda z: evaluate(z)[0], z0, jac=lambda z: evaluate(z)[1] * col,
+                            bounds=(lower, upper), method="trf", x_scale="jac", ftol=1e-9,
+                            xtol=1e-8, gtol=1e-12, max_nfev=IDENTIFY_MAX_REFINEMENTS)
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    # out of evaluations while creeping along a kink: accepted once the cost has settled
+    settled = (len(costs) > _SETTLE and min(costs[:-_SETTLE]) - min(costs)
+               <= IDENTIFY_SETTLED * min(costs))
+    if sol.status < 0 or (sol.status == 0 and not settled) or not np.all(np.isfinite(sol.x)):
+        return None
+    th, x0 = split(sol.x)
+    r, jac = evaluate(sol.x)
+    return 0.5 * float(r @ r), th, x0, jac, r, int(sol.nfev)
 
 
 def predicted_errors(params: ParameterSet, *, t: np.ndarray, u: np.ndarray,

@@ -27,6 +27,9 @@ __all__ = [
     "IDENTIFY_MAX_ITERATIONS",
     "IDENTIFY_MAX_RELATIVE_ERROR",
     "IDENTIFY_CLUSTER_S",
+    "IDENTIFY_MAX_DEFECT",
+    "IDENTIFY_MAX_REFINEMENTS",
+    "IDENTIFY_SETTLED",
     "FRF_SEGMENT_S",
     "FRF_MIN_COHERENCE",
     "FRF_SLIDING_VELOCITY",
@@ -81,8 +84,17 @@ IDENTIFY_INTERVAL_S = 0.05
 #: Levenberg-Marquardt term added to the Gauss-Newton Hessian (per unit of the mean squared
 #: weighted residual), which bounds the steps in directions the data do not see.
 IDENTIFY_REGULARISATION = 1e-6
-#: Iterations of the identification's solver (IPOPT) from one start.
-IDENTIFY_MAX_ITERATIONS = 60
+#: Iterations of the identification's multiple-shooting phase (IPOPT) from one start: it brings
+#: the estimate near the optimum, the single-shooting phase finishes it.
+IDENTIFY_MAX_ITERATIONS = 25
+#: Largest continuity defect (in units of each state's scale) the multiple-shooting phase may
+#: leave for its solution to start the single-shooting phase from.
+IDENTIFY_MAX_DEFECT = 0.05
+#: Evaluations of the single-shooting phase (each one pass of the model and its sensitivities).
+IDENTIFY_MAX_REFINEMENTS = 40
+#: The single-shooting phase has settled when its last evaluations lowered the cost by less than
+#: this fraction (the cost's derivative jumps at the stick band, so the gradient never vanishes).
+IDENTIFY_SETTLED = 1e-6
 #: A key whose standard error exceeds this fraction of its estimate is reported unidentifiable.
 IDENTIFY_MAX_RELATIVE_ERROR = 0.5
 #: Clusters of the identification's robust covariance, s: residuals further apart than this are

@@ -1,0 +1,185 @@
+"""Grey-box identification: keys, noise weights, estimates against a known truth within their
+error bars, identifiability, model mismatch in the residuals, the outputs, and failures.
+
+The synthetic rig: a plant whose true values differ from the preset, run open loop by the model
+itself at 1 kHz, read by the configured sensors (the encoder's quantisation, the gauge's Gaussian
+noise).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from flexdesign.analysis.errors import IdentificationFailed
+from flexdesign.analysis.identified import identify_report
+from flexdesign.analysis.identify import estimation_keys, identify, noise_levels, simulate_record
+from flexdesign.cli import main
+from flexdesign.errors import ParameterError
+from flexdesign.params import key_value, load_params, load_preset
+from flexdesign.rig import RigLog, write_log
+from flexdesign.uncertainty import load_uncertainty
+
+PRESET = load_preset()
+#: The start: the preset with a drive lag (so that drive.tau_e is a symbol of the model).
+START = PRESET.with_overrides({"drive": {"tau_e": 0.5e-3}})
+#: The arm the synthetic rig logs: every estimated key away from the start.
+TRUTH = START.with_overrides({"drive": {"tau_e": 1e-3},
+                              "plant": {"F_C": 5.0, "F_SC": 0.9, "F_V": 1.1, "J_h": 0.3,
+                                        "zeta_1": 0.02}})
+SIX = ["plant.F_C", "plant.F_SC", "plant.F_V", "plant.J_h", "plant.zeta_1", "drive.tau_e"]
+
+
+def excitation(duration: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A multisine of 2.5 V RMS over 0.5-60 Hz on a +-8 V square wave at 0.25 Hz (the hub slides
+    both ways and sticks at each reversal)."""
+    t = np.arange(int(round(duration / PRESET.sensors.period))) * PRESET.sensors.period
+    rng = np.random.default_rng(seed)
+    freqs = np.arange(0.5, 60.0, 0.5)
+    phases = rng.uniform(0, 2 * np.pi, freqs.size)
+    multisine = np.sin(2 * np.pi * freqs[:, None] * t[None, :] + phases[:, None]).sum(axis=0)
+    return t, 2.5 * multisine / multisine.std() + 8.0 * np.sign(np.sin(2 * np.pi * 0.25 * t))
+
+
+def rig_log(truth, t, u, seed: int, name: str = "rig") -> RigLog:
+    """What the rig's sensors read while ``truth`` runs open loop on ``u``."""
+    y = simulate_record(truth, RigLog(t, u, np.zeros(t.size), np.zeros(t.size)))
+    rng = np.random.default_rng(seed + 1000)
+    res = truth.sensors.encoder_resolution
+    theta = res * np.floor(y[0] / res + 0.5)
+    gauge = y[1] + truth.sensors.strain_noise_std * rng.standard_normal(t.size)
+    return RigLog(t, u, theta, gauge, name)
+
+
+# -- the keys and the weights --------------------------------------------------------------------
+
+@pytest.mark.parametrize("keys, message", [
+    ([], r"--estimate: name at least one key"),
+    (["plant.F_X"], r"plant.F_X: unknown key \(did you mean 'plant.F_"),
+    (["plant.zeta"], r"plant.zeta: enters the model as each mode's damping; estimate "
+                     r"plant.zeta_1, plant.zeta_2, plant.zeta_3"),
+    (["drive.tau_e"], r"drive.tau_e: cannot be estimated: the configured drive has no lag"),
+    (["friction.sigma_0"], r"friction.sigma_0: cannot be estimated: the configured friction "
+                           r"model is not LuGre"),
+    (["controller.k"], r"controller.k: only keys of the plant model can be estimated"),
+    (["plant.F_C", "plant.F_C"], r"plant.F_C is named twice"),
+])
+def test_keys_the_model_cannot_estimate_are_refused_naming_the_rule(keys, message):
+    with pytest.raises(ParameterError, match=message):
+        estimation_keys(PRESET, keys)
+
+
+def test_estimated_keys_start_at_the_models_values_within_their_ranges():
+    keys = estimation_keys(START, ["plant.zeta_2", "drive.tau_e", "plant.F_C", "gauge_offset"])
+    zeta, tau, f_c, offset = keys
+    assert zeta.symbol == "zeta_2" and zeta.start == PRESET.plant.zeta  # unset: plant.zeta
+    assert tau.start == 0.5e-3 and tau.lower > 0   # tau_e = 0 would be another structure
+    assert f_c.lower == 0.0                          # F_C >= 0
+    assert offset.start == 0.0 and offset.lower == -math.inf
+
+
+def test_the_weights_are_the_encoder_quantum_and_the_gauge_noise_with_its_adc_step():
+    s = PRESET.sensors
+    assert noise_levels(PRESET)[0] == pytest.approx(2 * math.pi / (400 * 4 * 37) / math.sqrt(12))
+    assert noise_levels(PRESET)[1] == pytest.approx(s.strain_noise_std)
+    adc = PRESET.with_overrides({"sensors": {"gauge_adc_bits": 12}})
+    step = 2 * 0.4 / 2**12
+    assert noise_levels(adc)[1] == pytest.approx(math.hypot(s.strain_noise_std, step / math.sqrt(12)))
+
+
+# -- the estimates ------------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_six_keys_lie_within_three_standard_errors_of_the_truth_and_the_outputs_hold(tmp_path,
+                                                                                      capsys):
+    t, u = excitation(12.0, seed=3)
+    fit = rig_log(TRUTH, t, u, seed=3)
+    t_v, u_v = excitation(4.0, seed=4)
+    val = rig_log(TRUTH, t_v, u_v, seed=4)
+    paths = {}
+    for name, log in (("fit", fit), ("val", val)):
+        paths[name] = write_log(tmp_path / f"{name}.csv", t=log.t, u=log.u, theta=log.theta,
+                                gauge=log.gauge)[0]
+    config = tmp_path / "start.toml"
+    config.write_text("[drive]\ntau_e = 0.5e-3\n")
+    out, spec = tmp_path / "id", tmp_path / "spec.toml"
+    code = main(["identify", "--config", str(config), "--data", str(paths["fit"]), "--validate",
+                 str(paths["val"]), "--estimate", ",".join(SIX), "--out", str(out),
+                 "--uncertainty-out", str(spec)])
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    report = json.loads((out / "identify.json").read_text())
+    for key in SIX:
+        est = report["keys"][key]
+        truth = key_value(TRUTH, key)
+        assert abs(est["estimate"] - truth) <= 3 * est["standard_error"], (key, est, truth)
+        assert est["standard_error"] < 0.02 * abs(truth)  # and they are tight
+    assert report["unidentifiable"] == {}
+    assert report["residuals_white"], report["whiteness"]  # the right model: white residuals
+    fits = report["logs"][0]["fit_percent"]
+    assert fits["identified"]["w0pp"] > 95 and fits["identified"]["w0pp"] > fits["start"]["w0pp"]
+    assert report["validation"][0]["fit_percent"]["identified"]["theta"] > 99
+    # the identified config is a config of every command, with the estimates
+    identified = load_params(out / "identified.toml")
+    for key in SIX:
+        assert key_value(identified, key) == pytest.approx(report["keys"][key]["estimate"])
+    # the uncertainty spec draws around the estimates with their errors
+    unc = load_uncertainty(spec, PRESET)
+    dist = {d.key: d for d in unc.distributions}
+    assert set(dist) == set(SIX)
+    assert dist["plant.F_C"].loc == pytest.approx(report["keys"]["plant.F_C"]["estimate"])
+    assert dist["plant.F_C"].scale == pytest.approx(report["keys"]["plant.F_C"]["standard_error"])
+    for png in ("fit.png", "whiteness.png", "frf_w0pp.png", "frf_theta_dot.png"):
+        assert (out / png).stat().st_size > 10_000
+    # the modes read from the data sit at the identified model's (first mode while sliding)
+    data, model = report["modes"]["data"], report["modes"]["identified"]
+    assert data and abs(data[0]["frequency_hz"] - model[0]["frequency_hz"]) < 0.1 * model[0]["frequency_hz"]
+    assert "plant.F_C" in printed and "validation on val.csv" in printed
+
+
+@pytest.mark.slow
+def test_a_model_that_misses_the_arms_structure_leaves_residuals_that_are_not_white():
+    """Data from LuGre friction and N = 6 modes; the model static friction and N = 3."""
+    truth = TRUTH.with_overrides({"friction": {"model": "lugre"}, "link": {"modes": 6}})
+    t, u = excitation(8.0, seed=5)
+    log = rig_log(truth, t, u, seed=5)
+    keys = ["plant.F_C", "plant.F_V", "plant.J_h", "plant.zeta_1"]
+    ident = identify(START, [log], keys)
+    report = identify_report(START, ident, [log])
+    assert not report.data["residuals_white"], report.data["whiteness"]
+    assert "NOT white" in report.summary()
+
+
+@pytest.mark.slow
+def test_a_key_the_signal_does_not_excite_is_named_unidentifiable():
+    """A smooth 1 Hz voltage (ramped in, the hub sliding one way) hardly moves the second mode
+    (36 Hz): its damping cannot be read from the data; the hub's keys can."""
+    t = np.arange(8000) * PRESET.sensors.period
+    ramp = np.where(t < 2, 0.5 - 0.5 * np.cos(np.pi * t / 2), 1.0)
+    u = 8.0 * ramp + np.sin(2 * np.pi * t)
+    log = rig_log(PRESET, t, u, seed=6)
+    ident = identify(PRESET, [log], ["plant.F_V", "plant.J_h", "plant.zeta_2"])
+    assert list(ident.unidentifiable) == ["plant.zeta_2"], ident.unidentifiable
+    assert "standard error" in ident.unidentifiable["plant.zeta_2"]
+
+
+@pytest.mark.slow
+def test_a_fit_that_fails_exits_1_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    t, u = excitation(2.0, seed=7)
+    log = rig_log(TRUTH, t, u, seed=7)
+    with pytest.raises(IdentificationFailed, match="did not converge from any of 1 start"):
+        identify(START, [log], SIX, max_iterations=2)
+    path = write_log(tmp_path / "rig.csv", t=t, u=u, theta=log.theta, gauge=log.gauge)[0]
+    from flexdesign.analysis import identify as module
+    monkeypatch.setitem(module.identify.__kwdefaults__, "max_iterations", 2)
+    out = tmp_path / "id"
+    config = tmp_path / "start.toml"
+    config.write_text("[drive]\ntau_e = 0.5e-3\n")
+    code = main(["identify", "--config", str(config), "--data", str(path), "--estimate",
+                 ",".join(SIX), "--out", str(out)])
+    assert code == 1
+    assert "nothing was written" in capsys.readouterr().err
+    assert not out.exists()
