@@ -9,7 +9,9 @@ loop (:mod:`flexdesign.analysis.margins`; crossovers by eigenvalue problems in
 (:mod:`flexdesign.analysis.noise`), spillover (:mod:`flexdesign.analysis.spillover`),
 gain maps (:mod:`flexdesign.analysis.gainmap`),
 the stability check (:mod:`flexdesign.analysis.check`) and the report of ``flexdesign analyze``
-(:mod:`flexdesign.analysis.report`).
+(:mod:`flexdesign.analysis.report`).  The cross-checks of an identification on a log: frequency
+responses, the modes read from them and the sliding model's (:mod:`flexdesign.analysis.frf`), the
+NRMSE fit and the whiteness of the residuals (:mod:`flexdesign.analysis.residuals`).
 """
 
 __all__: list[str] = []

@@ -133,6 +133,17 @@ class FrfEstimate:
         """Bin width fs / nperseg, Hz."""
         return self.fs / self.nperseg
 
+    def as_dict(self, *, data: bool = False) -> dict[str, object]:
+        """JSON-ready settings (and with ``data`` the arrays: f, Re H, Im H, coherence)."""
+        out: dict[str, object] = {
+            "output": self.output, "unit": self.unit, "fs_hz": self.fs, "nperseg": self.nperseg,
+            "resolution_hz": self.resolution_hz, "window": self.window, "detrend": self.detrend,
+            "segments": self.segments}
+        if data:
+            out |= {"f_hz": self.f.tolist(), "H_real": self.H.real.tolist(),
+                    "H_imag": self.H.imag.tolist(), "coherence": self.coherence.tolist()}
+        return out
+
 
 @dataclass(frozen=True)
 class ModalEstimate:
@@ -374,7 +385,9 @@ def _crossing(f: np.ndarray, mag: np.ndarray, k: int, level: float, step: int) -
 
 
 def _half_power(est: FrfEstimate, k: int) -> tuple[float, float, float, float] | None:
-    mag = np.abs(est.H)
+    mag = np.abs(np.nan_to_num(est.H))
+    if not 1 <= k <= len(mag) - 2:
+        return None
     level = mag[k] / np.sqrt(2)
     f1 = _crossing(est.f, mag, k, level, -1)
     f2 = _crossing(est.f, mag, k, level, +1)

@@ -104,6 +104,9 @@ def test_two_modes_are_found_and_nothing_else():
     assert len(banded) == 1 and banded[0].frequency_hz == pytest.approx(MODE_B[0], rel=0.005)
     with pytest.raises(ParameterError, match=r"bands\[0\]: must be 0 < f_lo < f_hi"):
         modal_estimates(est, bands=[(40.0, 25.0)])
+    with pytest.raises(ParameterError, match=r"bands\[1\]: no lightly damped resonance in 1[0-9.]*-"):
+        modal_estimates(est, bands=[(25.0, 40.0), (12.0, 20.0)])
+    assert est.as_dict()["segments"] == est.segments and "f_hz" not in est.as_dict()
 
 
 def test_hub_velocity_is_the_angle_response_times_j_omega():
