@@ -32,10 +32,10 @@ Modes (:func:`modal_estimates`)
     of Richardson & Formenti 1982), then by weighted nonlinear least squares
     (:func:`scipy.optimize.least_squares`) with each bin weighted by the inverse of the random
     error of H1, |H| sqrt(1 - gamma^2) / (|gamma| sqrt(2 n_d)) (Bendat & Piersol, "Random Data",
-    4th ed., eq. 9.90).  omega_n = sqrt(a_0), zeta = a_1 / (2 omega_n); their standard errors
-    follow from the fit's Jacobian.  ``method="half_power"`` reads zeta = (f_2 - f_1) / (2 f_n)
-    from the -3 dB points instead (Ewins, "Modal Testing", 2nd ed., sec. 4.3), which needs several
-    bins inside the half-power band.
+    4th ed., ch. 9: the random error of a gain-factor estimate).  omega_n = sqrt(a_0),
+    zeta = a_1 / (2 omega_n); their standard errors follow from the fit's Jacobian.
+    ``method="half_power"`` reads zeta = (f_2 - f_1) / (2 f_n) from the -3 dB points instead
+    (Ewins, "Modal Testing", 2nd ed.), which needs several bins inside the half-power band.
 
 Model (:func:`sliding_model`, :func:`model_frf`)
     The plant's own Jacobians (:func:`flexdesign.closedloop.plant_jacobians`) at a steady slide:
@@ -154,7 +154,8 @@ class ModalEstimate:
     frequency_hz, damping : float
         Natural frequency f_n [Hz] and damping ratio zeta.
     frequency_std_hz, damping_std : float
-        Their standard errors (NaN where the method gives none).
+        Their standard errors (NaN where the method gives none): the random error only, not the
+        window's resolution bias (``docs/frf.md``).
     peak_hz : float
         Frequency of the peak of |H| (of the pole, for the model).
     band_hz : tuple of float

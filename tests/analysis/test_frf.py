@@ -66,7 +66,7 @@ def test_h1_matches_the_known_response_within_its_random_error(one_mode):
     assert sel.sum() > 300  # 0.5 to about 20 Hz
     exact = _exact(sysd, est.f[sel])
     g = np.sqrt(est.coherence[sel])
-    # normalised random error of |H1| (Bendat & Piersol eq. 9.90)
+    # normalised random error of |H1| (Bendat & Piersol, Random Data, ch. 9)
     eps = np.sqrt(1 - g**2) / (g * np.sqrt(2 * est.segments))
     within = np.abs(est.H[sel] / exact - 1) < 3 * eps
     assert within.mean() > 0.9
