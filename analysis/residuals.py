@@ -123,8 +123,8 @@ def whiteness(residual, *, lags: int = WHITENESS_LAGS,
     Raises
     ------
     ParameterError
-        A residual that is not finite, constant, or not longer than 2 L samples; L < 1; alpha
-        outside (0, 1).
+        A residual that is not finite or not longer than 2 L samples; L < 1; alpha outside
+        (0, 1).  (A constant residual, e.g. a simulation against itself, is white: r_k = 0.)
     """
     e = _vector("residual", residual)
     if isinstance(lags, bool) or not isinstance(lags, (int, np.integer)) or lags < 1:
@@ -137,9 +137,10 @@ def whiteness(residual, *, lags: int = WHITENESS_LAGS,
     e = e - e.mean()
     full = signal.correlate(e, e, mode="full")
     r0 = full[n - 1]
-    if not r0 > 0:
-        raise ParameterError("residual: is constant; its autocorrelation is undefined")
-    r = full[n - 1:n + lags] / r0
+    if r0 > 0:
+        r = full[n - 1:n + lags] / r0
+    else:  # a constant residual leaves nothing to explain: no correlation at any lag
+        r = np.r_[1.0, np.zeros(lags)]
     k = np.arange(1, lags + 1)
     q = float(n * (n + 2) * np.sum(r[1:] ** 2 / (n - k)))
     p = float(stats.chi2.sf(q, lags))

@@ -33,6 +33,7 @@ from flexdesign.analysis.frf import (  # noqa: E402
     model_frf,
     model_modes,
 )
+from flexdesign.analysis.residuals import whiteness  # noqa: E402
 from flexdesign.closedloop import sampled_loop  # noqa: E402
 from flexdesign.frequencies import natural_frequencies  # noqa: E402
 from flexdesign.params import ParameterSet, load_params  # noqa: E402
@@ -70,7 +71,7 @@ def open_loop_log(params: ParameterSet, u: np.ndarray, *, seed: int) -> dict[str
     rng = np.random.default_rng(seed)
     return {"theta": res * np.floor(y[0] / res + 0.5),
             "w0pp": y[2] + rng.normal(0.0, params.sensors.strain_noise_std, u.size),
-            "theta_dot_true": y[1]}
+            "theta_true": y[0], "theta_dot_true": y[1], "w0pp_true": y[2]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -100,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     err: dict[str, list[float]] = {"f1": [], "z1": [], "f2": [], "z2": []}
     err_hp: dict[str, list[float]] = {"f1": [], "z1": [], "f2": [], "z2": []}
     vel: dict[str, list[float]] = {"j_omega": [], "central_difference": []}
+    white: dict[str, list[tuple[float, float, float]]] = {"theta": [], "w0pp": []}
     sim_s = est_s = 0.0
     for seed in range(args.seeds):
         u = excitation(t, square_v=args.square, square_period=args.period, rms_v=args.rms,
@@ -108,6 +110,10 @@ def main(argv: list[str] | None = None) -> int:
         log = open_loop_log(params, u, seed=seed)
         t1 = time.perf_counter()
         est = arm_frf(t, u, theta=log["theta"], w0pp=log["w0pp"])
+        # the residuals of the true model: the encoder's quantisation, the gauge's noise
+        for name in white:
+            w = whiteness(log[name] - log[f"{name}_true"])
+            white[name].append((w.p_value, float(w.autocorrelation[1]), w.outside))
         fit = modal_estimates(est["w0pp"], bands=[(2.0, 6.0), (30.0, 45.0)])
         hp = modal_estimates(est["w0pp"], bands=[(2.0, 6.0), (30.0, 45.0)], method="half_power")
         est_s += time.perf_counter() - t1
@@ -152,6 +158,12 @@ def main(argv: list[str] | None = None) -> int:
         rec.figure(f"theta_dot_gain_error_40_80hz_{key}", float(np.mean(values)),
                    f"{np.mean(values):+.4f} (mean of |H| / |H_model| - 1 over the band and the "
                    "seeds)")
+    for name, values in white.items():
+        v = np.array(values)
+        rec.figure(f"true_model_{name}_residual_white_fraction", float(np.mean(v[:, 0] > 0.05)),
+                   f"{np.mean(v[:, 0] > 0.05):.2f} of the logs white (Ljung-Box p > 0.05, 25 "
+                   f"lags); median p {np.median(v[:, 0]):.3g}, r_1 {np.median(v[:, 1]):+.4f}, "
+                   f"{np.median(v[:, 2]):.0%} of the lags outside the band")
     rec.figure("simulate_s_per_log", sim_s / args.seeds, f"{sim_s / args.seeds:.2f}")
     rec.figure("estimate_s_per_log", est_s / args.seeds, f"{est_s / args.seeds:.2f}")
     rec.write()

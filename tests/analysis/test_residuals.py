@@ -69,11 +69,17 @@ def test_ar1_residual_is_not_white():
     ({"lags": 0}, np.ones(100), "lags: must be an integer >= 1"),
     ({"alpha": 1.5}, np.arange(100.0), r"alpha: must be in \(0, 1\)"),
     ({"lags": 25}, np.arange(40.0), "residual: needs more than 2 x lags = 50 samples"),
-    ({}, np.full(100, 2.0), "residual: is constant"),
+    ({}, np.r_[np.zeros(60), np.inf], "residual: must be finite, got inf at row 60"),
 ])
 def test_whiteness_refuses_bad_input(kwargs, residual, match):
     with pytest.raises(ParameterError, match=match):
         whiteness(residual, **kwargs)
+
+
+def test_a_constant_residual_is_white():
+    w = whiteness(np.full(100, 2.0), lags=5)
+    assert w.white and w.ljung_box == 0 and w.outside == 0
+    np.testing.assert_array_equal(w.autocorrelation, [1, 0, 0, 0, 0, 0])
 
 
 def test_plots_draw_every_model_and_signal():
