@@ -197,6 +197,15 @@ MUTATIONS: tuple[Mutation, ...] = (
              (T + "fmu/test_fmu_clock.py",
               T + "fmu/test_fmu_sampled.py::test_cs_closed_loop_equals_in_process_loop",
               T + "fmu/test_fmu_libcosim.py::test_libcosim_parses_and_runs_the_closed_loop_like_simulate")),
+    Mutation("frf-hub-velocity-gain-off-10pct", "identification", ("analysis/frf.py",),
+             'return replace(est, H=est.H * (2j * pi * est.f), output="theta_dot", '
+             'unit=OUTPUTS["theta_dot"])',
+             'return replace(est, H=est.H * (2j * pi * est.f) * 0.9, output="theta_dot", '
+             'unit=OUTPUTS["theta_dot"])',
+             (T + "analysis/test_frf.py", T + "benchmarks/test_frf.py")),
+    Mutation("frf-modal-damping-doubled", "identification", ("analysis/frf.py",),
+             "zeta = a1 / (2 * wn)", "zeta = a1 / wn",
+             (T + "analysis/test_frf.py", T + "benchmarks/test_frf.py")),
 )
 
 
