@@ -24,6 +24,14 @@ theta_dot (:func:`hub_velocity_frf`)
     The angle of a sliding hub drifts: its segments are detrended linearly, so that a ramp does not
     leak through the window into every bin.
 
+Closed loop (``reference=``)
+    With a controller in the loop the voltage is correlated with the output's noise (it feeds
+    back), and H1 is biased towards minus the inverse of the controller where the noise
+    dominates.  Given the reference r the controller tracks (uncorrelated with the noise), the
+    estimate is H = S_ry / S_ru, the ratio of the two closed-loop responses r -> y and r -> u
+    (the joint input-output method of closed-loop identification: Ljung, "System Identification",
+    2nd ed., ch. 13), and the coherence is that of r and y.
+
 Modes (:func:`modal_estimates`)
     Each peak of |H| with a high coherence is fitted, over the bins around it down to half its
     magnitude (at least three each side), with one second-order resonance plus a background,
@@ -114,6 +122,8 @@ class FrfEstimate:
     input_psd : ndarray
         Welch power spectral density of the input S_uu, V^2/Hz: bins where the input has next to
         no power (outside a multisine's band) carry no information on H.
+    estimator : str
+        ``"H1"`` (S_uy / S_uu) or ``"S_ry/S_ru"`` (closed loop, with the reference r).
     """
 
     f: np.ndarray
@@ -127,6 +137,7 @@ class FrfEstimate:
     output: str = "y"
     unit: str = ""
     input_psd: np.ndarray | None = None
+    estimator: str = "H1"
 
     @property
     def resolution_hz(self) -> float:
@@ -138,7 +149,7 @@ class FrfEstimate:
         out: dict[str, object] = {
             "output": self.output, "unit": self.unit, "fs_hz": self.fs, "nperseg": self.nperseg,
             "resolution_hz": self.resolution_hz, "window": self.window, "detrend": self.detrend,
-            "segments": self.segments}
+            "segments": self.segments, "estimator": self.estimator}
         if data:
             out |= {"f_hz": self.f.tolist(), "H_real": self.H.real.tolist(),
                     "H_imag": self.H.imag.tolist(), "coherence": self.coherence.tolist()}
@@ -228,7 +239,8 @@ def _segments(n: int, nperseg: int) -> int:
 
 
 def estimate_frf(t, u, y, *, nperseg: int | None = None, window: str = "hann",
-                 detrend: str = "constant", output: str = "y", unit: str = "") -> FrfEstimate:
+                 detrend: str = "constant", output: str = "y", unit: str = "",
+                 reference=None) -> FrfEstimate:
     """Welch H1 estimate of the frequency response u -> y and its coherence.
 
     Parameters
@@ -246,6 +258,9 @@ def estimate_frf(t, u, y, *, nperseg: int | None = None, window: str = "hann",
         What is removed from each segment before its transform.
     output, unit : str
         Name and unit of the response, carried on the result.
+    reference : array_like, optional
+        In closed loop, the reference the controller tracked: H = S_ry / S_ru and the coherence
+        of r and y (module docstring).
 
     Returns
     -------
@@ -280,35 +295,47 @@ def estimate_frf(t, u, y, *, nperseg: int | None = None, window: str = "hann",
     except ValueError as exc:
         raise ParameterError(f"window: {window!r} is not a scipy.signal window ({exc})") from None
     opts = dict(fs=fs, window=window, nperseg=nperseg, noverlap=nperseg // 2, detrend=detrend)
-    f, s_uy = signal.csd(u, y, **opts)
     _, s_uu = signal.welch(u, **opts)
-    _, coh = signal.coherence(u, y, **opts)
+    if reference is None:
+        f, s_uy = signal.csd(u, y, **opts)
+        _, coh = signal.coherence(u, y, **opts)
+        den = s_uu
+    else:
+        r = _column("reference", reference, n)
+        if np.ptp(r) == 0:
+            raise ParameterError("reference: is constant; a closed-loop estimate needs a "
+                                 "reference that varies")
+        f, s_uy = signal.csd(r, y, **opts)  # S_ry
+        _, den = signal.csd(r, u, **opts)  # S_ru
+        _, coh = signal.coherence(r, y, **opts)
     with np.errstate(divide="ignore", invalid="ignore"):
-        hh = np.where(s_uu > 0, s_uy / s_uu, np.nan + 0j)
+        hh = np.where(np.abs(den) > 0, s_uy / den, np.nan + 0j)
     return FrfEstimate(f=f, H=hh, coherence=np.clip(np.nan_to_num(coh), 0.0, 1.0), fs=fs,
                        nperseg=nperseg, window=window, detrend=detrend,
                        segments=_segments(n, nperseg), output=output, unit=unit,
-                       input_psd=s_uu)
+                       input_psd=s_uu, estimator="H1" if reference is None else "S_ry/S_ru")
 
 
-def hub_velocity_frf(t, u, theta, *, nperseg: int | None = None,
-                     window: str = "hann") -> FrfEstimate:
+def hub_velocity_frf(t, u, theta, *, nperseg: int | None = None, window: str = "hann",
+                     reference=None) -> FrfEstimate:
     """u -> theta_dot from the logged (quantised) hub angle: the estimate of u -> theta with
     linear detrending, times j omega (module docstring)."""
     est = estimate_frf(t, u, theta, nperseg=nperseg, window=window, detrend="linear",
-                       output="theta", unit=OUTPUTS["theta"])
+                       output="theta", unit=OUTPUTS["theta"], reference=reference)
     return replace(est, H=est.H * (2j * pi * est.f), output="theta_dot", unit=OUTPUTS["theta_dot"])
 
 
-def arm_frf(t, u, *, theta, w0pp, nperseg: int | None = None,
-            window: str = "hann") -> dict[str, FrfEstimate]:
+def arm_frf(t, u, *, theta, w0pp, nperseg: int | None = None, window: str = "hann",
+            reference=None) -> dict[str, FrfEstimate]:
     """The two responses of an arm's log: ``{"theta_dot": u -> theta_dot, "w0pp": u -> w''(0)}``.
 
-    ``theta`` is the hub angle [rad], ``w0pp`` the gauge's curvature [1/m], ``u`` the voltage [V].
+    ``theta`` is the hub angle [rad], ``w0pp`` the gauge's curvature [1/m], ``u`` the voltage [V];
+    ``reference`` the hub-angle reference of a closed-loop log (the module docstring).
     """
-    return {"theta_dot": hub_velocity_frf(t, u, theta, nperseg=nperseg, window=window),
+    return {"theta_dot": hub_velocity_frf(t, u, theta, nperseg=nperseg, window=window,
+                                          reference=reference),
             "w0pp": estimate_frf(t, u, w0pp, nperseg=nperseg, window=window, output="w0pp",
-                                 unit=OUTPUTS["w0pp"])}
+                                 unit=OUTPUTS["w0pp"], reference=reference)}
 
 
 # ---------------------------------------------------------------------------------------------

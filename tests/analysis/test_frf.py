@@ -198,3 +198,30 @@ def test_frf_plot_draws_the_estimate_models_and_modes(one_mode):
     assert isinstance(est, FrfEstimate)
     with pytest.raises(ParameterError, match=r"models\['bad'\]: must hold one value"):
         frf_plot(est, models={"bad": np.ones(3)})
+
+
+def test_closed_loop_estimate_with_the_reference_is_unbiased_where_h1_is_not():
+    # P = 1 / (s / (2 pi 5) + 1), y = P u + n measured, u = k (r - y): the noise feeds back
+    a, b, c, _, _ = signal.cont2discrete(signal.tf2ss([1.0], [1 / (2 * np.pi * 5), 1.0]), 1 / FS,
+                                         method="zoh")
+    rng = np.random.default_rng(4)
+    n_samples, k = int(600 * FS), 2.0
+    r = rng.normal(size=n_samples)
+    noise = 0.3 * rng.normal(size=n_samples)
+    x = np.zeros(a.shape[0])
+    u, y = np.empty(n_samples), np.empty(n_samples)
+    for i in range(n_samples):  # no feed-through (ZOH): y_i depends on u up to i - 1
+        y[i] = (c @ x).item() + noise[i]
+        u[i] = k * (r[i] - y[i])
+        x = a @ x + b[:, 0] * u[i]
+    t = np.arange(n_samples) / FS
+    open_loop = estimate_frf(t, u, y, nperseg=int(10 * FS))
+    closed = estimate_frf(t, u, y, nperseg=int(10 * FS), reference=r)
+    assert closed.estimator == "S_ry/S_ru" and open_loop.estimator == "H1"
+    sel = (closed.f > 1) & (closed.f < 15)
+    exact = _exact((a, b, c, np.zeros((1, 1)), 1 / FS), closed.f[sel])
+    err_closed = np.median(np.abs(closed.H[sel] / exact - 1))
+    err_h1 = np.median(np.abs(open_loop.H[sel] / exact - 1))
+    assert err_closed < 0.06 and err_h1 > 3 * err_closed
+    with pytest.raises(ParameterError, match="reference: is constant"):
+        estimate_frf(t, u, y, nperseg=int(10 * FS), reference=np.ones(n_samples))
