@@ -360,9 +360,14 @@ def _resonance(w: np.ndarray, x: np.ndarray) -> np.ndarray:
     return (b0 + b1 * s + b2 * s * s) / (s * s + a1 * s + a0)
 
 
-def _fit(est: FrfEstimate, a: int, b: int, k: int) -> tuple[float, float, float, float] | None:
-    """Second-order resonance fitted to bins a..b (module docstring); None if no resonance."""
-    sel = slice(a, b + 1)
+def _fit(est: FrfEstimate, a: int, b: int, k: int, *,
+         inside: bool) -> tuple[float, float, float, float] | None:
+    """Second-order resonance fitted to bins a..b (module docstring); None if no resonance (with
+    ``inside``, also when its half-power band is wider than the bins: a broad fit to a spike)."""
+    sel = np.arange(a, b + 1)
+    sel = sel[np.isfinite(est.H[sel]) & (np.abs(est.H[sel]) > 0)]
+    if sel.size < 7:
+        return None
     w0 = 2 * pi * est.f[k]
     w = 2 * pi * est.f[sel] / w0  # frequencies scaled by the peak's
     hh = est.H[sel]
@@ -387,6 +392,11 @@ def _fit(est: FrfEstimate, a: int, b: int, k: int) -> tuple[float, float, float,
     wn = np.sqrt(a0)
     zeta = a1 / (2 * wn)
     if not (zeta < 1 and w[0] <= wn <= w[-1]):
+        return None
+    bandwidth = 2 * zeta * wn * est.f[k]
+    if bandwidth < est.resolution_hz:
+        return None  # narrower than a bin: not a mode this estimate can resolve (a noise spike)
+    if inside and bandwidth > est.f[b] - est.f[a]:
         return None
     dof = max(2 * w.size - sol.x.size, 1)
     scale = float(np.sum(sol.fun**2)) / dof
@@ -440,8 +450,10 @@ def modal_estimates(frf: FrfEstimate, *, bands: Sequence[tuple[float, float]] | 
     bands : sequence of (f_lo, f_hi), optional
         One mode per band, Hz: the highest |H| in the band, fitted over the band.  Default: every
         peak of |H| that stands 6 dB above its surroundings (:func:`scipy.signal.find_peaks`
-        prominence) with a coherence of at least ``min_coherence``, fitted over the bins around it
-        down to half its magnitude.
+        prominence) in the excited band, with a coherence of at least ``min_coherence`` at the
+        peak and as the median over the bins around it down to half its magnitude, which it is
+        fitted over; a fitted resonance whose half-power band is narrower than one bin or wider
+        than those bins is a noise spike, not a mode, and is left out.
     min_coherence : float
         Least coherence at a peak (default :data:`~flexdesign.defaults.FRF_MIN_COHERENCE`).
     method : {"fit", "half_power"}
@@ -452,6 +464,14 @@ def modal_estimates(frf: FrfEstimate, *, bands: Sequence[tuple[float, float]] | 
     list of ModalEstimate
         By frequency.  Without ``bands``, a peak the method cannot read (no resonance in the
         fitted bins, a half-power point outside the record) is left out.
+
+    Notes
+    -----
+    With a model at hand, pass bands around its modes (e.g. 0.6 to 1.4 times each frequency of
+    :func:`model_modes`).  The search without bands is for a response of unknown modes: where
+    the response is near the noise floor it can take a bump of the noise for a mode, and it
+    misses a mode whose peak is less coherent than ``min_coherence`` (measured on the rig logs
+    of ``benchmarks/frf.py``: ``docs/frf.md``).
 
     Raises
     ------
@@ -466,10 +486,14 @@ def modal_estimates(frf: FrfEstimate, *, bands: Sequence[tuple[float, float]] | 
     last = len(f) - 1
     candidates: list[tuple[int, int, int, int | None]] = []  # (peak, lo, hi, band index)
     if bands is None:
+        psd = frf.input_psd if frf.input_psd is not None else np.ones_like(f)
+        excited = psd >= _QUIET * psd[1:].max()
         peaks, _ = signal.find_peaks(np.log(np.maximum(mag, 1e-300)), prominence=np.log(2))
         for k in peaks:
-            if k >= 4 and k <= last - 4 and frf.coherence[k] >= min_coherence:
-                a, b = _band_around(mag, int(k), 1, last)
+            if not (4 <= k <= last - 4 and excited[k] and frf.coherence[k] >= min_coherence):
+                continue
+            a, b = _band_around(mag, int(k), 1, last)
+            if excited[a:b + 1].all() and np.median(frf.coherence[a:b + 1]) >= min_coherence:
                 candidates.append((int(k), a, b, None))
     else:
         for i, band in enumerate(bands):
@@ -485,7 +509,7 @@ def modal_estimates(frf: FrfEstimate, *, bands: Sequence[tuple[float, float]] | 
             candidates.append((k, a, b, i))
     out = []
     for k, a, b, i in candidates:
-        got = _fit(frf, a, b, k) if method == "fit" else _half_power(frf, k)
+        got = _fit(frf, a, b, k, inside=i is None) if method == "fit" else _half_power(frf, k)
         if got is None:
             if i is not None:
                 raise ParameterError(f"bands[{i}]: no lightly damped resonance in "

@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=None, help="config TOML (default: the preset)")
     ap.add_argument("--duration", type=float, default=60.0, help="log length, s (default 60)")
-    ap.add_argument("--seeds", type=int, default=5, help="logs (multisine phases, noise) (5)")
+    ap.add_argument("--seeds", type=int, default=10, help="logs (multisine phases, noise) (10)")
     ap.add_argument("--square", type=float, default=8.0, help="square-wave amplitude, V (8)")
     ap.add_argument("--period", type=float, default=20.0, help="square-wave period, s (20)")
     ap.add_argument("--rms", type=float, default=3.0, help="multisine RMS, V (3)")
@@ -102,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     err_hp: dict[str, list[float]] = {"f1": [], "z1": [], "f2": [], "z2": []}
     vel: dict[str, list[float]] = {"j_omega": [], "central_difference": []}
     white: dict[str, list[tuple[float, float, float]]] = {"theta": [], "w0pp": []}
+    searched: list[bool] = []  # the search without bands found the two modes and nothing else
     sim_s = est_s = 0.0
     for seed in range(args.seeds):
         u = excitation(t, square_v=args.square, square_period=args.period, rms_v=args.rms,
@@ -116,6 +117,11 @@ def main(argv: list[str] | None = None) -> int:
             white[name].append((w.p_value, float(w.autocorrelation[1]), w.outside))
         fit = modal_estimates(est["w0pp"], bands=[(2.0, 6.0), (30.0, 45.0)])
         hp = modal_estimates(est["w0pp"], bands=[(2.0, 6.0), (30.0, 45.0)], method="half_power")
+        auto = modal_estimates(est["w0pp"])
+        searched.append(len(auto) == 2 and all(
+            abs(a.frequency_hz / m.frequency_hz - 1) < 0.05 for a, m in zip(auto, truth, strict=True)))
+        rec.line(f"seed {seed} search without bands: " + ", ".join(
+            f"{m.frequency_hz:.2f} Hz (zeta {m.damping:.4f})" for m in auto))
         est_s += time.perf_counter() - t1
         sim_s += t1 - t0
         for i, (mt, mf, mh) in enumerate(zip(truth, fit, hp, strict=True)):
@@ -164,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
                    f"{np.mean(v[:, 0] > 0.05):.2f} of the logs white (Ljung-Box p > 0.05, 25 "
                    f"lags); median p {np.median(v[:, 0]):.3g}, r_1 {np.median(v[:, 1]):+.4f}, "
                    f"{np.median(v[:, 2]):.0%} of the lags outside the band")
+    rec.figure("search_without_bands_exact", float(np.mean(searched)),
+               f"{sum(searched)} of {len(searched)} logs: the two modes and nothing else")
     rec.figure("simulate_s_per_log", sim_s / args.seeds, f"{sim_s / args.seeds:.2f}")
     rec.figure("estimate_s_per_log", est_s / args.seeds, f"{est_s / args.seeds:.2f}")
     rec.write()

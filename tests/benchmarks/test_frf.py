@@ -34,7 +34,7 @@ def test_modes_from_the_log_are_the_sliding_models(rig):
     est = arm_frf(t, u, theta=log["theta"], w0pp=log["w0pp"])
     found = modal_estimates(est["w0pp"], bands=[(2.0, 6.0), (30.0, 45.0)])
     truth = model_modes(params)
-    # 5 seeds of benchmarks/frf.py: f_1 within 0.6 %, zeta_1 17 %, f_2 0.05 %, zeta_2 8 %
+    # 10 seeds of benchmarks/frf.py: f_1 within 1.0 %, zeta_1 20 %, f_2 0.05 %, zeta_2 8 %
     assert found[0].frequency_hz == pytest.approx(truth[0].frequency_hz, rel=0.015)
     assert found[0].damping == pytest.approx(truth[0].damping, rel=0.35)
     assert found[1].frequency_hz == pytest.approx(truth[1].frequency_hz, rel=0.003)
