@@ -93,6 +93,9 @@ __all__ = [
 OUTPUTS: dict[str, str] = {"theta_dot": "rad/(V.s)", "w0pp": "1/(V.m)", "theta": "rad/V"}
 #: Input PSD, relative to its largest, below which a bin is drawn as not excited (:func:`frf_plot`).
 _QUIET = 1e-6
+#: A peak is read as a mode only where the input's power is at least this fraction of its largest
+#: (inside the excited band; beyond it the output is noise).
+_EXCITED = 1e-5
 #: Largest step of a log's time column relative to its median step that still counts as uniform.
 _JITTER = 0.01
 
@@ -450,10 +453,11 @@ def modal_estimates(frf: FrfEstimate, *, bands: Sequence[tuple[float, float]] | 
     bands : sequence of (f_lo, f_hi), optional
         One mode per band, Hz: the highest |H| in the band, fitted over the band.  Default: every
         peak of |H| that stands 6 dB above its surroundings (:func:`scipy.signal.find_peaks`
-        prominence) in the excited band, with a coherence of at least ``min_coherence`` at the
-        peak and as the median over the bins around it down to half its magnitude, which it is
-        fitted over; a fitted resonance whose half-power band is narrower than one bin or wider
-        than those bins is a noise spike, not a mode, and is left out.
+        prominence) with a mean coherence of at least ``min_coherence`` over its five bins, inside
+        the excited band (input power at least 1e-5 of its largest), fitted over the bins around
+        it down to half its magnitude (all excited, their median coherence at least
+        ``min_coherence``); a fitted resonance whose half-power band is narrower than one bin or
+        wider than those bins is a noise spike, not a mode, and is left out.
     min_coherence : float
         Least coherence at a peak (default :data:`~flexdesign.defaults.FRF_MIN_COHERENCE`).
     method : {"fit", "half_power"}
@@ -486,13 +490,17 @@ def modal_estimates(frf: FrfEstimate, *, bands: Sequence[tuple[float, float]] | 
     last = len(f) - 1
     candidates: list[tuple[int, int, int, int | None]] = []  # (peak, lo, hi, band index)
     if bands is None:
-        psd = frf.input_psd if frf.input_psd is not None else np.ones_like(f)
-        excited = psd >= _QUIET * psd[1:].max()
         peaks, _ = signal.find_peaks(np.log(np.maximum(mag, 1e-300)), prominence=np.log(2))
+        psd = frf.input_psd if frf.input_psd is not None else np.ones_like(f)
+        excited = psd >= _EXCITED * psd.max()
         for k in peaks:
-            if not (4 <= k <= last - 4 and excited[k] and frf.coherence[k] >= min_coherence):
+            # a mode is read where the input drives the output: coherent around the peak (not one
+            # lucky bin of noise) and inside the excited band
+            if not (k >= 4 and k <= last - 4 and frf.coherence[k - 2:k + 3].mean() >= min_coherence
+                    and excited[k]):
                 continue
             a, b = _band_around(mag, int(k), 1, last)
+            # ... and over the bins it is fitted on
             if excited[a:b + 1].all() and np.median(frf.coherence[a:b + 1]) >= min_coherence:
                 candidates.append((int(k), a, b, None))
     else:
