@@ -24,6 +24,14 @@ theta_dot (:func:`hub_velocity_frf`)
     The angle of a sliding hub drifts: its segments are detrended linearly, so that a ramp does not
     leak through the window into every bin.
 
+Closed loop (``reference=``)
+    With a controller in the loop the voltage is correlated with the output's noise (it feeds
+    back), and H1 is biased towards minus the inverse of the controller where the noise
+    dominates.  Given the reference r the controller tracks (uncorrelated with the noise), the
+    estimate is H = S_ry / S_ru, the ratio of the two closed-loop responses r -> y and r -> u
+    (the joint input-output method of closed-loop identification: Ljung, "System Identification",
+    2nd ed., ch. 13), and the coherence is that of r and y.
+
 Modes (:func:`modal_estimates`)
     Each peak of |H| with a high coherence is fitted, over the bins around it down to half its
     magnitude (at least three each side), with one second-order resonance plus a background,
@@ -32,10 +40,10 @@ Modes (:func:`modal_estimates`)
     of Richardson & Formenti 1982), then by weighted nonlinear least squares
     (:func:`scipy.optimize.least_squares`) with each bin weighted by the inverse of the random
     error of H1, |H| sqrt(1 - gamma^2) / (|gamma| sqrt(2 n_d)) (Bendat & Piersol, "Random Data",
-    4th ed., eq. 9.90).  omega_n = sqrt(a_0), zeta = a_1 / (2 omega_n); their standard errors
-    follow from the fit's Jacobian.  ``method="half_power"`` reads zeta = (f_2 - f_1) / (2 f_n)
-    from the -3 dB points instead (Ewins, "Modal Testing", 2nd ed., sec. 4.3), which needs several
-    bins inside the half-power band.
+    4th ed., ch. 9: the random error of a gain-factor estimate).  omega_n = sqrt(a_0),
+    zeta = a_1 / (2 omega_n); their standard errors follow from the fit's Jacobian.
+    ``method="half_power"`` reads zeta = (f_2 - f_1) / (2 f_n) from the -3 dB points instead
+    (Ewins, "Modal Testing", 2nd ed.), which needs several bins inside the half-power band.
 
 Model (:func:`sliding_model`, :func:`model_frf`)
     The plant's own Jacobians (:func:`flexdesign.closedloop.plant_jacobians`) at a steady slide:
@@ -117,6 +125,8 @@ class FrfEstimate:
     input_psd : ndarray
         Welch power spectral density of the input S_uu, V^2/Hz: bins where the input has next to
         no power (outside a multisine's band) carry no information on H.
+    estimator : str
+        ``"H1"`` (S_uy / S_uu) or ``"S_ry/S_ru"`` (closed loop, with the reference r).
     """
 
     f: np.ndarray
@@ -130,11 +140,23 @@ class FrfEstimate:
     output: str = "y"
     unit: str = ""
     input_psd: np.ndarray | None = None
+    estimator: str = "H1"
 
     @property
     def resolution_hz(self) -> float:
         """Bin width fs / nperseg, Hz."""
         return self.fs / self.nperseg
+
+    def as_dict(self, *, data: bool = False) -> dict[str, object]:
+        """JSON-ready settings (and with ``data`` the arrays: f, Re H, Im H, coherence)."""
+        out: dict[str, object] = {
+            "output": self.output, "unit": self.unit, "fs_hz": self.fs, "nperseg": self.nperseg,
+            "resolution_hz": self.resolution_hz, "window": self.window, "detrend": self.detrend,
+            "segments": self.segments, "estimator": self.estimator}
+        if data:
+            out |= {"f_hz": self.f.tolist(), "H_real": self.H.real.tolist(),
+                    "H_imag": self.H.imag.tolist(), "coherence": self.coherence.tolist()}
+        return out
 
 
 @dataclass(frozen=True)
@@ -146,7 +168,8 @@ class ModalEstimate:
     frequency_hz, damping : float
         Natural frequency f_n [Hz] and damping ratio zeta.
     frequency_std_hz, damping_std : float
-        Their standard errors (NaN where the method gives none).
+        Their standard errors (NaN where the method gives none): the random error only, not the
+        window's resolution bias (``docs/frf.md``).
     peak_hz : float
         Frequency of the peak of |H| (of the pole, for the model).
     band_hz : tuple of float
@@ -219,7 +242,8 @@ def _segments(n: int, nperseg: int) -> int:
 
 
 def estimate_frf(t, u, y, *, nperseg: int | None = None, window: str = "hann",
-                 detrend: str = "constant", output: str = "y", unit: str = "") -> FrfEstimate:
+                 detrend: str = "constant", output: str = "y", unit: str = "",
+                 reference=None) -> FrfEstimate:
     """Welch H1 estimate of the frequency response u -> y and its coherence.
 
     Parameters
@@ -237,6 +261,9 @@ def estimate_frf(t, u, y, *, nperseg: int | None = None, window: str = "hann",
         What is removed from each segment before its transform.
     output, unit : str
         Name and unit of the response, carried on the result.
+    reference : array_like, optional
+        In closed loop, the reference the controller tracked: H = S_ry / S_ru and the coherence
+        of r and y (module docstring).
 
     Returns
     -------
@@ -271,35 +298,47 @@ def estimate_frf(t, u, y, *, nperseg: int | None = None, window: str = "hann",
     except ValueError as exc:
         raise ParameterError(f"window: {window!r} is not a scipy.signal window ({exc})") from None
     opts = dict(fs=fs, window=window, nperseg=nperseg, noverlap=nperseg // 2, detrend=detrend)
-    f, s_uy = signal.csd(u, y, **opts)
     _, s_uu = signal.welch(u, **opts)
-    _, coh = signal.coherence(u, y, **opts)
+    if reference is None:
+        f, s_uy = signal.csd(u, y, **opts)
+        _, coh = signal.coherence(u, y, **opts)
+        den = s_uu
+    else:
+        r = _column("reference", reference, n)
+        if np.ptp(r) == 0:
+            raise ParameterError("reference: is constant; a closed-loop estimate needs a "
+                                 "reference that varies")
+        f, s_uy = signal.csd(r, y, **opts)  # S_ry
+        _, den = signal.csd(r, u, **opts)  # S_ru
+        _, coh = signal.coherence(r, y, **opts)
     with np.errstate(divide="ignore", invalid="ignore"):
-        hh = np.where(s_uu > 0, s_uy / s_uu, np.nan + 0j)
+        hh = np.where(np.abs(den) > 0, s_uy / den, np.nan + 0j)
     return FrfEstimate(f=f, H=hh, coherence=np.clip(np.nan_to_num(coh), 0.0, 1.0), fs=fs,
                        nperseg=nperseg, window=window, detrend=detrend,
                        segments=_segments(n, nperseg), output=output, unit=unit,
-                       input_psd=s_uu)
+                       input_psd=s_uu, estimator="H1" if reference is None else "S_ry/S_ru")
 
 
-def hub_velocity_frf(t, u, theta, *, nperseg: int | None = None,
-                     window: str = "hann") -> FrfEstimate:
+def hub_velocity_frf(t, u, theta, *, nperseg: int | None = None, window: str = "hann",
+                     reference=None) -> FrfEstimate:
     """u -> theta_dot from the logged (quantised) hub angle: the estimate of u -> theta with
     linear detrending, times j omega (module docstring)."""
     est = estimate_frf(t, u, theta, nperseg=nperseg, window=window, detrend="linear",
-                       output="theta", unit=OUTPUTS["theta"])
+                       output="theta", unit=OUTPUTS["theta"], reference=reference)
     return replace(est, H=est.H * (2j * pi * est.f), output="theta_dot", unit=OUTPUTS["theta_dot"])
 
 
-def arm_frf(t, u, *, theta, w0pp, nperseg: int | None = None,
-            window: str = "hann") -> dict[str, FrfEstimate]:
+def arm_frf(t, u, *, theta, w0pp, nperseg: int | None = None, window: str = "hann",
+            reference=None) -> dict[str, FrfEstimate]:
     """The two responses of an arm's log: ``{"theta_dot": u -> theta_dot, "w0pp": u -> w''(0)}``.
 
-    ``theta`` is the hub angle [rad], ``w0pp`` the gauge's curvature [1/m], ``u`` the voltage [V].
+    ``theta`` is the hub angle [rad], ``w0pp`` the gauge's curvature [1/m], ``u`` the voltage [V];
+    ``reference`` the hub-angle reference of a closed-loop log (the module docstring).
     """
-    return {"theta_dot": hub_velocity_frf(t, u, theta, nperseg=nperseg, window=window),
+    return {"theta_dot": hub_velocity_frf(t, u, theta, nperseg=nperseg, window=window,
+                                          reference=reference),
             "w0pp": estimate_frf(t, u, w0pp, nperseg=nperseg, window=window, output="w0pp",
-                                 unit=OUTPUTS["w0pp"])}
+                                 unit=OUTPUTS["w0pp"], reference=reference)}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -324,9 +363,14 @@ def _resonance(w: np.ndarray, x: np.ndarray) -> np.ndarray:
     return (b0 + b1 * s + b2 * s * s) / (s * s + a1 * s + a0)
 
 
-def _fit(est: FrfEstimate, a: int, b: int, k: int) -> tuple[float, float, float, float] | None:
-    """Second-order resonance fitted to bins a..b (module docstring); None if no resonance."""
-    sel = slice(a, b + 1)
+def _fit(est: FrfEstimate, a: int, b: int, k: int, *,
+         inside: bool) -> tuple[float, float, float, float] | None:
+    """Second-order resonance fitted to bins a..b (module docstring); None if no resonance (with
+    ``inside``, also when its half-power band is wider than the bins: a broad fit to a spike)."""
+    sel = np.arange(a, b + 1)
+    sel = sel[np.isfinite(est.H[sel]) & (np.abs(est.H[sel]) > 0)]
+    if sel.size < 7:
+        return None
     w0 = 2 * pi * est.f[k]
     w = 2 * pi * est.f[sel] / w0  # frequencies scaled by the peak's
     hh = est.H[sel]
@@ -351,6 +395,11 @@ def _fit(est: FrfEstimate, a: int, b: int, k: int) -> tuple[float, float, float,
     wn = np.sqrt(a0)
     zeta = a1 / (2 * wn)
     if not (zeta < 1 and w[0] <= wn <= w[-1]):
+        return None
+    bandwidth = 2 * zeta * wn * est.f[k]
+    if bandwidth < est.resolution_hz:
+        return None  # narrower than a bin: not a mode this estimate can resolve (a noise spike)
+    if inside and bandwidth > est.f[b] - est.f[a]:
         return None
     dof = max(2 * w.size - sol.x.size, 1)
     scale = float(np.sum(sol.fun**2)) / dof
@@ -377,7 +426,9 @@ def _crossing(f: np.ndarray, mag: np.ndarray, k: int, level: float, step: int) -
 
 
 def _half_power(est: FrfEstimate, k: int) -> tuple[float, float, float, float] | None:
-    mag = np.abs(est.H)
+    mag = np.abs(np.nan_to_num(est.H))
+    if not 1 <= k <= len(mag) - 2:
+        return None
     level = mag[k] / np.sqrt(2)
     f1 = _crossing(est.f, mag, k, level, -1)
     f2 = _crossing(est.f, mag, k, level, +1)
@@ -404,7 +455,9 @@ def modal_estimates(frf: FrfEstimate, *, bands: Sequence[tuple[float, float]] | 
         peak of |H| that stands 6 dB above its surroundings (:func:`scipy.signal.find_peaks`
         prominence) with a mean coherence of at least ``min_coherence`` over its five bins, inside
         the excited band (input power at least 1e-5 of its largest), fitted over the bins around
-        it down to half its magnitude.
+        it down to half its magnitude (all excited, their median coherence at least
+        ``min_coherence``); a fitted resonance whose half-power band is narrower than one bin or
+        wider than those bins is a noise spike, not a mode, and is left out.
     min_coherence : float
         Least coherence at a peak (default :data:`~flexdesign.defaults.FRF_MIN_COHERENCE`).
     method : {"fit", "half_power"}
@@ -415,6 +468,14 @@ def modal_estimates(frf: FrfEstimate, *, bands: Sequence[tuple[float, float]] | 
     list of ModalEstimate
         By frequency.  Without ``bands``, a peak the method cannot read (no resonance in the
         fitted bins, a half-power point outside the record) is left out.
+
+    Notes
+    -----
+    With a model at hand, pass bands around its modes (e.g. 0.6 to 1.4 times each frequency of
+    :func:`model_modes`).  The search without bands is for a response of unknown modes: where
+    the response is near the noise floor it can take a bump of the noise for a mode, and it
+    misses a mode whose peak is less coherent than ``min_coherence`` (measured on the rig logs
+    of ``benchmarks/frf.py``: ``docs/frf.md``).
 
     Raises
     ------
@@ -431,12 +492,16 @@ def modal_estimates(frf: FrfEstimate, *, bands: Sequence[tuple[float, float]] | 
     if bands is None:
         peaks, _ = signal.find_peaks(np.log(np.maximum(mag, 1e-300)), prominence=np.log(2))
         psd = frf.input_psd if frf.input_psd is not None else np.ones_like(f)
+        excited = psd >= _EXCITED * psd.max()
         for k in peaks:
             # a mode is read where the input drives the output: coherent around the peak (not one
             # lucky bin of noise) and inside the excited band
-            if (k >= 4 and k <= last - 4 and frf.coherence[k - 2:k + 3].mean() >= min_coherence
-                    and psd[k] >= _EXCITED * psd.max()):
-                a, b = _band_around(mag, int(k), 1, last)
+            if not (k >= 4 and k <= last - 4 and frf.coherence[k - 2:k + 3].mean() >= min_coherence
+                    and excited[k]):
+                continue
+            a, b = _band_around(mag, int(k), 1, last)
+            # ... and over the bins it is fitted on
+            if excited[a:b + 1].all() and np.median(frf.coherence[a:b + 1]) >= min_coherence:
                 candidates.append((int(k), a, b, None))
     else:
         for i, band in enumerate(bands):
@@ -452,7 +517,7 @@ def modal_estimates(frf: FrfEstimate, *, bands: Sequence[tuple[float, float]] | 
             candidates.append((k, a, b, i))
     out = []
     for k, a, b, i in candidates:
-        got = _fit(frf, a, b, k) if method == "fit" else _half_power(frf, k)
+        got = _fit(frf, a, b, k, inside=i is None) if method == "fit" else _half_power(frf, k)
         if got is None:
             if i is not None:
                 raise ParameterError(f"bands[{i}]: no lightly damped resonance in "
