@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..configtext import config_overrides, config_text, toml_value
+from ..errors import ParameterError
 from ..files import write_atomic, write_json
 from ..params import ParameterSet, key_info
 from ..plots import save_figure
@@ -152,7 +153,7 @@ def identify_report(params: ParameterSet, ident: Identification, records: list[R
                            "fit_percent": _fits(rec, start, fitted)})
     first = records[0]
     frf = arm_frf(first.t, first.u, theta=first.theta, w0pp=first.gauge)
-    modes_data = modal_estimates(frf["w0pp"])
+    modes_data = _modes_from_data(frf["w0pp"], params)
     data = {
         "config": {"source": (sources or ["(preset)"])[0], "preset": params.name},
         "keys": keys,
@@ -181,6 +182,20 @@ def identify_report(params: ParameterSet, ident: Identification, records: list[R
         data["validation"] = validation
     return IdentifyReport(data, {"logs": series, "whiteness": tests, "frf": frf,
                                  "modes": modes_data, "start": params, "identified": final})
+
+
+def _modes_from_data(frf, params: ParameterSet) -> list:
+    """The modes of the data, each looked for in a band of 0.6 to 1.4 times the start model's
+    frequency of it (a mode the record does not resolve, or the input does not excite, is left
+    out): a search without bands can take a bump of noise above the excited band for a mode."""
+    out = []
+    for m in model_modes(params):
+        band = (0.6 * m.frequency_hz, min(1.4 * m.frequency_hz, frf.f[-1]))
+        try:
+            out += modal_estimates(frf, bands=[band])
+        except ParameterError:
+            continue
+    return out
 
 
 def _mode(m) -> dict[str, float]:
