@@ -102,10 +102,15 @@ def _run(args: argparse.Namespace) -> int:
     from flexdesign.analysis.shaping import resolve_shaper
 
     from .experiment import run_law, write_outputs
+    from .inputsignals import read_voltage
     out = _out(args)
     params, shaper = resolve_shaper(load_params(args.config))
+    voltage = args.voltage and read_voltage(args.voltage, what="--voltage",
+                                            period=params.sensors.period)
+    duration = _given(args, duration="duration") or ({"duration": float(voltage.t[-1])}
+                                                     if voltage else {})
     result = run_law(params, progress=fraction_progress(), shaper_source=shaper.get("source", "configured"),
-                     **_given(args, duration="duration"))
+                     voltage=voltage or None, **duration)
     print(result.summary())
     _wrote(write_outputs(result, out))
     return EXIT_OK
@@ -277,9 +282,11 @@ _FMU_OUT = "out=file:{kind}.fmu"  # export-fmu's --out: results/export-fmu/<kind
 COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str, str, tuple[str, ...]]] = {
     "reproduce": (_reproduce, "simulate the paper's experiment: the adaptive controller and two baselines",
                   "flexdesign reproduce", ("config", "duration=each run", "out")),
-    "run": (_run, "simulate the configured law on the paper's trajectory: metrics (tip included), time "
-            "series, run.png", "flexdesign run --config examples/controllers/pd_strain.toml",
-            ("config", "duration=the run", "out")),
+    "run": (_run, "simulate the configured law on the configured reference (the paper's trajectory, "
+            "or [trajectory] kind = \"file\"), or with --voltage the open loop: metrics (tip "
+            "included), time series, run.png", "flexdesign run --config "
+            "examples/controllers/pd_strain.toml\n  flexdesign run --voltage u.csv    # open loop",
+            ("config", "voltage", "duration=the run", "out")),
     "modes": (_modes, "natural frequencies (exact and N-mode) for clamped and free hub",
               "flexdesign modes --modes 5 --json", ("config", "modes", "json")),
     "verify": (_verify, "machine-check the paper's derivation and proof (a report: exit 0 whatever it "

@@ -48,6 +48,7 @@ from .cache import LruCache
 from .controllers import DesignContext, Inputs, Law, Outputs, law_config, law_for
 from .controllers.base import DesignModel, column
 from .errors import ParameterError
+from .inputsignals import FileReference, VoltageSignal, file_reference
 from .params import ParameterSet, TrajectoryParams, field_info
 from .plant import Plant, build_plant
 from .sampling import controller_sample, loop_sample
@@ -70,7 +71,10 @@ __all__ = [
     "PLANT_SIGNALS",
     "MEASURED",
     "CONTROLLER_INPUTS",
+    "REFERENCE_INPUTS",
+    "VOLTAGE_INPUT",
     "loop_signals",
+    "sample_input_variables",
     "law_parameter_variables",
     "law_design_report",
     "law_state_variables",
@@ -127,6 +131,26 @@ MEASURED: tuple[Variable, ...] = (
 )
 
 
+#: The reference as per-sample inputs of the sampled loop (``[trajectory] kind = "file"``): the
+#: file's reference at t_k (:mod:`flexdesign.inputsignals`), instead of (50)-(51) computed from t_k.
+REFERENCE_INPUTS: tuple[Variable, ...] = (
+    Variable("theta_d", "rad", "desired hub angle at the sample (the reference file's)", 0.0),
+    Variable("theta_d_dot", "rad/s", "desired hub velocity at the sample", 0.0),
+    Variable("theta_d_ddot", "rad/s2", "desired hub acceleration at the sample", 0.0),
+)
+#: The voltage signal of the run as a per-sample input (a law with ``voltage_input``).
+VOLTAGE_INPUT = Variable("u_in", "V", "voltage of the run's input signal at the sample", 0.0)
+
+
+def sample_input_variables(params: ParameterSet, law: Law) -> tuple[Variable, ...]:
+    """What the sampled loop receives at each sample besides t_k, in order: the reference
+    (:data:`REFERENCE_INPUTS`, with ``[trajectory] kind = "file"``) and the voltage signal
+    (:data:`VOLTAGE_INPUT`, for a law with ``voltage_input``); empty for the paper's trajectory
+    and a feedback law (the step's inputs are then ``(X, t_k, p)`` alone)."""
+    return ((REFERENCE_INPUTS if params.trajectory.kind == "file" else ())
+            + ((VOLTAGE_INPUT,) if law.voltage_input else ()))
+
+
 def _symbols(table: tuple[Variable, ...]) -> tuple[ca.SX, dict[str, ca.SX]]:
     syms = [ca.SX.sym(v.name) for v in table]
     return (ca.vertcat(*syms) if syms else ca.SX(0, 1)), {v.name: s for v, s in
@@ -159,8 +183,12 @@ def _trajectory_variables(traj: TrajectoryParams, *,
     return tuple(out)
 
 
-def _loop_reference(t: ca.SX, par: dict[str, ca.SX], traj: TrajectoryParams) -> tuple[ca.SX, ...]:
-    """theta_d, theta_d_dot, theta_d_ddot at ``t`` as the law receives them (shaped or not)."""
+def _loop_reference(t: ca.SX, par: dict[str, ca.SX], traj: TrajectoryParams, *,
+                    period: float | None = None) -> tuple[ca.SX, ...]:
+    """theta_d, theta_d_dot, theta_d_ddot at ``t`` as the law receives them (shaped or not; a
+    file's reference as expressions of ``t`` with ``kind = "file"``)."""
+    if traj.kind == "file":
+        return file_reference(traj, period=period).expressions(t)
     n = IMPULSES[traj.shaper] if traj.shaper != "none" else 0
     return shaped_reference_expressions(
         t, t_m=par["t_m"], t_f=par["t_f"], R=par["R"],
@@ -428,11 +456,11 @@ def _limit_variables(plant: Plant) -> tuple[Variable, ...]:
 
 
 def _law_outputs(law: Law, params: ParameterSet, xc: ca.SX, par: dict[str, ca.SX], *, theta,
-                 theta_dot, w0pp, w0pp_dot, ref: tuple, t: ca.SX, plant: Plant):
+                 theta_dot, w0pp, w0pp_dot, ref: tuple, t: ca.SX, plant: Plant, u_in=0.0):
     """The law's equations on the given signals, with the tracking error e (14); with a drive
     voltage limit, the state update of the law's anti-windup (:meth:`Law.limited`)."""
     inputs = Inputs(theta=theta, theta_dot=theta_dot, w0pp=w0pp, w0pp_dot=w0pp_dot,
-                    theta_d=ref[0], theta_d_dot=ref[1], theta_d_ddot=ref[2], t=t)
+                    theta_d=ref[0], theta_d_dot=ref[1], theta_d_ddot=ref[2], t=t, u_in=u_in)
     p = _law_symbols(law, params, par)
     out = law.equations(xc, inputs, p)
     if plant.saturated:
@@ -452,16 +480,21 @@ def _loop_tables(params: ParameterSet, plant: Plant, law: Law, *, strict: bool =
 
 def closed_loop_system(params: ParameterSet, *, controller: str | None = None,
                        modes: int | None = None, plant: Plant | None = None,
-                       design: Mapping[str, float] | None = None) -> SymbolicSystem:
+                       design: Mapping[str, float] | None = None,
+                       voltage: VoltageSignal | None = None) -> SymbolicSystem:
     """Plant + continuous-time controller + reference trajectory, ideal sensors.
 
     State ``[plant states, controller states]``; input ``tau_d``; outputs :func:`loop_signals`;
-    ``design``: designed values held fixed (:func:`law_parameter_variables`).
+    ``design``: designed values held fixed (:func:`law_parameter_variables`).  The reference is
+    the paper's (50)-(51) or, with ``[trajectory] kind = "file"``, the file's as an expression of
+    time (:meth:`flexdesign.inputsignals.FileReference.expressions`); ``voltage`` is the signal
+    a law with ``voltage_input`` reads (the open loop: its hold at every time).
 
     Raises
     ------
     ParameterError
-        The law is discrete-time (it exists only at the samples).
+        The law is discrete-time (it exists only at the samples); a law that reads a voltage
+        signal without ``voltage``.
     """
     plant = plant or build_plant(params, modes=modes)
     law = law_for(params, controller)
@@ -475,11 +508,13 @@ def closed_loop_system(params: ParameterSet, *, controller: str | None = None,
     u, uu = _symbols(inputs)
     p, par = _symbols(p_table)
     t = ca.SX.sym("t")
-    ref = _loop_reference(t, par, params.trajectory)
+    ref = _loop_reference(t, par, params.trajectory, period=params.sensors.period)
     u_sym = ca.SX.sym("u_cmd")
     po = plant.equations(xp, u_sym, uu["tau_d"], par)
+    u_in = _voltage_signal(law, voltage).expression(t) if law.voltage_input else 0.0
     c, e = _law_outputs(law, params, xc, par, theta=po.theta, theta_dot=po.theta_dot,
-                        w0pp=po.gauge, w0pp_dot=po.gauge_dot, ref=ref, t=t, plant=plant)
+                        w0pp=po.gauge, w0pp_dot=po.gauge_dot, ref=ref, t=t, plant=plant,
+                        u_in=u_in)
     ode = ca.substitute(ca.vertcat(po.ode, column(c.next)), u_sym, c.u)
     signals = loop_signals(law)
     sig = _signals(po, c, e, ref[0])
@@ -487,6 +522,15 @@ def closed_loop_system(params: ParameterSet, *, controller: str | None = None,
     return SymbolicSystem("closed_loop", f"flexible arm + {law.name} controller + trajectory",
                           t, ca.vertcat(xp, xc), u, p, ode, y, xp_table + xc_table, inputs,
                           p_table, signals)
+
+
+def _voltage_signal(law: Law, voltage: VoltageSignal | None) -> VoltageSignal:
+    """``voltage``, required by a law that reads one."""
+    if voltage is None:
+        raise ParameterError(f"controller.law: {law.name!r} is driven by a voltage signal given "
+                             "with the run (flexdesign run --voltage u.csv; in Python "
+                             "voltage=flexdesign.inputsignals.read_voltage(path)), got none")
+    return voltage
 
 
 def _signals(po, c, e: ca.SX, theta_d: ca.SX) -> dict[str, ca.SX]:
@@ -512,7 +556,8 @@ class SampledParts:
     measure : casadi.Function
         ``measure(xp, p) -> y``: what the sensors read (a function of the plant state only).
     update : casadi.Function
-        ``update(y, z, t_k, p) -> (z_next, u_applied, signals)``: the controller at sample t_k --
+        ``update(y, z, t_k, p[, r_k]) -> (z_next, u_applied, signals)``: the controller at sample
+        t_k (``r_k``: the loop's per-sample inputs :attr:`SampledLoop.inputs`, when it has any) --
         encoder quantisation, strain noise, velocity estimates, the control law, its state update
         (forward Euler for a continuous-time law), delay line; ``u_applied`` is the voltage held
         over the coming period (ZOH), ``signals`` the loop's :attr:`SampledLoop.controller_signals`.
@@ -543,7 +588,7 @@ class SampledLoop:
     Attributes
     ----------
     step : casadi.Function
-        ``step(X, t_k, p) -> (X_next, signals_k)`` with X = [plant; controller; sensor; noise
+        ``step(X, t_k, p[, r_k]) -> (X_next, signals_k)`` with X = [plant; controller; sensor; noise
         generator; delay line] states, ``p`` the parameter vector (order of ``parameters``) and
         ``signals_k`` the loop's :attr:`signals` at t_k (before the update).  The strain-gauge noise is
         generated inside (:mod:`flexdesign.sensors`).
@@ -574,6 +619,11 @@ class SampledLoop:
     parts : SampledParts
         The pieces ``step`` and ``init`` are composed of (X = [xp; z], xp the first ``n_plant``
         entries).
+    inputs : tuple of Variable
+        The per-sample inputs ``r_k`` of ``step`` and ``update`` besides t_k
+        (:func:`sample_input_variables`; empty: they take ``t_k`` alone).
+    reference : FileReference, optional
+        The reference file's (``[trajectory] kind = "file"``), which :meth:`input_rows` samples.
     """
 
     step: ca.Function
@@ -594,6 +644,25 @@ class SampledLoop:
     estimator: str
     key: tuple
     parts: SampledParts
+    inputs: tuple[Variable, ...] = ()
+    reference: FileReference | None = None
+
+    def input_rows(self, t: np.ndarray, *, voltage: VoltageSignal | None = None) -> np.ndarray:
+        """The per-sample inputs at the sample times ``t``: one row per sample, one column per
+        entry of :attr:`inputs` (the file's reference, then the voltage signal's hold).
+
+        Raises
+        ------
+        ParameterError
+            A law that reads a voltage signal without ``voltage``.
+        """
+        t = np.asarray(t, dtype=float)
+        cols: list[np.ndarray] = []
+        if self.reference is not None:
+            cols += list(self.reference(t))
+        if self.law.voltage_input:
+            cols.append(_voltage_signal(self.law, voltage)(t))
+        return np.column_stack(cols) if cols else np.zeros((t.size, 0))
 
     @property
     def controller_signals(self) -> tuple[str, ...]:
@@ -655,7 +724,8 @@ def default_substeps(params: ParameterSet, plant: Plant) -> int:
 
 _KEY_FIELDS = ("modes", "friction model", "voltage saturation", "drive lag", "gauge filter",
                "controller law", "controller structure", "ideal sensors", "velocity estimator",
-               "computation delay", "gauge A/D", "sample rate", "reference shaper", "RK4 substeps")
+               "computation delay", "gauge A/D", "sample rate", "reference shaper", "reference kind",
+               "RK4 substeps")
 
 
 def _key_difference(a: tuple, b: tuple) -> str:
@@ -673,7 +743,7 @@ _KEY_CONFIG: tuple[tuple[str, tuple[str, str] | None], ...] = (
     ("controller.law", None), ("controller", None), ("sensors.ideal", None),
     ("sensors.velocity_estimator", None), ("sensors.computation_delay", None),
     ("sensors.gauge_adc_bits", ("> 0 (quantised)", "0 (not quantised)")),
-    ("sensors.sample_rate", None), ("trajectory.shaper", None),
+    ("sensors.sample_rate", None), ("trajectory.shaper", None), ("trajectory.kind", None),
     ("RK4 sub-steps per sample (from the plant's fastest rate: link.f_1, link.f_2, link.modes, "
      "friction, sensors.sample_rate)", None),
 )
@@ -745,7 +815,8 @@ def structure_key(params: ParameterSet, *, controller: str | None = None,
     the drive has a voltage limit and a lag and the gauge an analogue filter
     (:attr:`~flexdesign.plant.Plant.structure`), the law and its structural choices, ideal sensors,
     velocity estimator, computation delay, whether the gauge has an A/D quantisation, sample rate,
-    the reference shaper's kind and RK4 sub-steps (by default chosen from the plant's fastest
+    the reference shaper's kind, the reference's kind (the paper's, computed from t_k, or a
+    file's, a per-sample input) and RK4 sub-steps (by default chosen from the plant's fastest
     rate, so it can depend on values: pass ``substeps`` to pin it).
     """
     plant = build_plant(params, modes=modes)
@@ -756,7 +827,7 @@ def structure_key(params: ParameterSet, *, controller: str | None = None,
     return (*plant.structure, law.name, (identity, options, n_states),
             sp.ideal if ideal is None else bool(ideal), sp.velocity_estimator,
             sp.computation_delay, sp.gauge_adc_bits > 0, sp.sample_rate,
-            params.trajectory.shaper, n_sub)
+            params.trajectory.shaper, params.trajectory.kind, n_sub)
 
 
 def parameter_values(params: ParameterSet, *, modes: int | None = None,
@@ -826,13 +897,16 @@ def sampled_loop(params: ParameterSet, *, controller: str | None = None,
     step, init, parts = _LOOPS.get(key, partial(
         _build_sampled, plant, law, params, xp_table, xc_table, xs_table, p_table, ideal=ideal,
         estimator=sp.velocity_estimator, delay=delay, period=sp.period, substeps=n_sub))
+    reference = (file_reference(params.trajectory, period=sp.period)
+                 if params.trajectory.kind == "file" else None)
     return SampledLoop(step=step, init=init, states=xp_table + xc_table + xs_table,
                        parameters=p_table, n_plant=len(xp_table), n_controller=len(xc_table),
                        n_sensor=len(sensor_state_variables()), n_rng=len(rng_table),
                        n_delay=delay, period=sp.period, substeps=n_sub, law=law,
                        signals=loop_signals(law), plant=plant, ideal=ideal,
                        estimator=sp.velocity_estimator, key=key,
-                       parts=parts)
+                       parts=parts, inputs=sample_input_variables(params, law),
+                       reference=reference)
 
 
 def _substep_linear_parts(plant: Plant, ode: ca.Function, xp: ca.SX, u: ca.SX, tau_d: ca.SX,
@@ -928,7 +1002,14 @@ def _build_sampled(plant: Plant, law: Law, params: ParameterSet, xp_table, xc_ta
     # the digital controller at one sample (flexdesign.sampling): sensors (+ noise generator),
     # control law, its state update (forward Euler for a continuous-time law), delay line
     d0 = n_sens + n_rng
-    ref = _loop_reference(t_k, par, params.trajectory)
+    # the per-sample inputs beside t_k: a file's reference, a voltage signal (none: the step
+    # takes t_k alone and computes the paper's reference from it)
+    inputs = sample_input_variables(params, law)
+    r_k, rr = _symbols(inputs)
+    extra, extra_names = ([r_k], ["r_k"]) if inputs else ([], [])
+    ref = ((rr["theta_d"], rr["theta_d_dot"], rr["theta_d_ddot"])
+           if params.trajectory.kind == "file" else _loop_reference(t_k, par, params.trajectory))
+    u_in = rr.get("u_in", 0.0)
 
     def sensors(y_: ca.SX, xs_: ca.SX) -> tuple[dict[str, ca.SX], ca.SX]:
         theta, theta_dot, w0pp, w0pp_dot = ca.vertsplit(y_)
@@ -942,7 +1023,8 @@ def _build_sampled(plant: Plant, law: Law, params: ParameterSet, xp_table, xc_ta
                 ca.vertcat(sens_next, rng_next))
 
     def law_block(meas: dict[str, ca.SX], xc_: ca.SX) -> tuple[ca.SX, ca.SX, tuple]:
-        c_, e_ = _law_outputs(law, params, xc_, par, ref=ref, t=t_k, plant=plant, **meas)
+        c_, e_ = _law_outputs(law, params, xc_, par, ref=ref, t=t_k, plant=plant, u_in=u_in,
+                              **meas)
         return c_.u, column(c_.next), (c_, e_)
 
     cs = controller_sample(y, xc, xs[:d0], xs[d0:], sensors=sensors, law=law_block, period=h,
@@ -954,10 +1036,10 @@ def _build_sampled(plant: Plant, law: Law, params: ParameterSet, xp_table, xc_ta
     csig = _signals(None, c, e, ref[0])
     signals = loop_signals(law)
     controller_signals = [v.name for v in signals if v.name not in PLANT_SIGNALS]
-    update = ca.Function("update", [y, z, t_k, p],
+    update = ca.Function("update", [y, z, t_k, p, *extra],
                          [ca.vertcat(xc_next, xs_next), applied,
                           ca.vertcat(*(csig[n] for n in controller_signals))],
-                         ["y", "z", "t_k", "p"], ["z_next", "u_applied", "signals"])
+                         ["y", "z", "t_k", "p", *extra_names], ["z_next", "u_applied", "signals"])
     # start of the controller: sensors hold the first reading (no noise), generator seeded from
     # noise_seed, controller and delay line keep their table values
     parts = [xc, quantise(yy["theta"], par["encoder_resolution"]), yy["w0pp"], 0.0, 0.0]
@@ -975,7 +1057,8 @@ def _build_sampled(plant: Plant, law: Law, params: ParameterSet, xp_table, xc_ta
         return x
 
     x, z_next, u_k, c_k = loop_sample(xp, z, measure=lambda x_: measure_fn(x_, p),
-                                      controller=lambda y_, z_: update(y_, z_, t_k, p), hold=hold)
+                                      controller=lambda y_, z_: update(y_, z_, t_k, p, *extra),
+                                      hold=hold)
     p_k = plant_signals(xp, u_k, 0.0, p)
     named = dict(zip(PLANT_SIGNALS, ca.vertsplit(p_k), strict=True))
     named |= dict(zip(controller_signals, ca.vertsplit(c_k), strict=True))
@@ -983,7 +1066,8 @@ def _build_sampled(plant: Plant, law: Law, params: ParameterSet, xp_table, xc_ta
     # common subexpressions of the inlined pieces (the parameter-only terms of the eight plant
     # evaluations per sample, ...) computed once: the same operations on the same values
     outputs = ca.cse([ca.vertcat(x, z_next), ca.vertcat(*(named[v.name] for v in signals))])
-    step = ca.Function("step", [X, t_k, p], outputs, ["X", "t_k", "p"], ["X_next", "signals"])
+    step = ca.Function("step", [X, t_k, p, *extra], outputs, ["X", "t_k", "p", *extra_names],
+                       ["X_next", "signals"])
     init = ca.Function("init", [X, p], [ca.vertcat(xp, start(measure_fn(xp, p), z, p))],
                        ["X", "p"], ["X0"])
     return step, init, SampledParts(measure=measure_fn, update=update, start=start, ode=ode,

@@ -1,9 +1,10 @@
-"""Runs on the paper's trajectory: the paper's experiment (three controllers) or one law, with
-their metrics and output files.
+"""Runs on the paper's trajectory (or the configured reference): the paper's experiment (three
+controllers) or one law, with their metrics and output files.
 
 :func:`run_experiment` simulates the adaptive controller and both baselines (or any laws that read
 the configured keys) on the same plant, the same trajectory and the same sensor noise;
-:func:`run_law` simulates the configured law alone (``flexdesign run``).  Each run is reduced to
+:func:`run_law` simulates the configured law alone (``flexdesign run``; with a voltage signal the
+open loop, law ``open_loop``: ``flexdesign run --voltage``).  Each run is reduced to
 the figures of ``metrics.json`` by :func:`~flexdesign.metrics.controller_metrics` (tracking,
 voltage, the tip; with :func:`~flexdesign.metrics.truncation_metrics` beside those of the same
 runs with two more assumed modes: :mod:`flexdesign.metrics`, whose names this module
@@ -31,6 +32,7 @@ from .controllers.adaptive import VARIANTS
 from .defaults import DURATION_S
 from .errors import ParameterError
 from .files import write_atomic, write_json
+from .inputsignals import VoltageSignal
 from .metrics import (
     METRICS,
     TIP_RESIDUAL_DELAY_S,
@@ -78,6 +80,7 @@ class ExperimentResult:
     duration_s: float
     runs: dict[str, SimulationResult]
     metrics: dict[str, object]
+    voltage: VoltageSignal | None = None
 
     def summary(self) -> str:
         """What ran, the comparison table (worst dwell/move values per controller), how the
@@ -91,10 +94,15 @@ class ExperimentResult:
         if set(self.runs) == set(PAPER_CONTROLLERS):
             head = (f"Erfanian & Kabganian (2009): {self.duration_s:g} s, {sensors}, regressor "
                     f"velocity '{p.controller.regressor_velocity}'")
+        elif self.voltage is not None:
+            head = (f"run: open loop, {self.duration_s:g} s driven by the voltage of "
+                    f"{self.voltage.source.partition(': ')[2] or 'the signal given'}, {sensors}")
         else:
             shaper = p.trajectory.shaper
-            head = (f"run: law {p.controller.law!r}, {self.duration_s:g} s on the paper's "
-                    f"trajectory{'' if shaper == 'none' else ', shaped by ' + shaper}, {sensors}")
+            on = (f"the reference of {p.trajectory.file}" if p.trajectory.kind == "file"
+                  else "the paper's trajectory")
+            head = (f"run: law {p.controller.law!r}, {self.duration_s:g} s on {on}"
+                    f"{'' if shaper == 'none' else ', shaped by ' + shaper}, {sensors}")
         lines = [head, _comparison_table(m)]
         if "truncation" in m:
             lines.append(_truncation_table(m["truncation"]))
@@ -157,7 +165,8 @@ def _truncation_table(trunc: dict) -> str:
 def run_experiment(params: ParameterSet, *, duration: float = DURATION_S,
                    controllers: tuple[str | None, ...] = PAPER_CONTROLLERS,
                    progress: Callable[[str, float], None] | None = None,
-                   truncation: bool = True, shaper_source: str = "configured") -> ExperimentResult:
+                   truncation: bool = True, shaper_source: str = "configured",
+                   voltage: VoltageSignal | None = None) -> ExperimentResult:
     """Simulate the experiment (sampled-data loop, zero initial estimates) for each controller.
 
     Parameters
@@ -173,13 +182,16 @@ def run_experiment(params: ParameterSet, *, duration: float = DURATION_S,
         sees how much they depend on the truncation.
     shaper_source : str
         Where the reference shaper's design mode came from (``metrics["shaper"]["source"]``).
+    voltage : VoltageSignal, optional
+        The voltage signal of a law that reads one (``open_loop``), for every run.
     """
     start = time.perf_counter()
     laws = experiment_laws(params, controllers)
     runs: dict[str, SimulationResult] = {}
     for label, name in laws.items():
         cb = (lambda f, n=label: progress(n, f)) if progress else None
-        runs[label] = simulate(params, controller=name, duration=duration, progress=cb)
+        runs[label] = simulate(params, controller=name, duration=duration, progress=cb,
+                               voltage=voltage)
     n = params.link.modes
     metrics: dict[str, object] = {
         "duration_s": float(duration),
@@ -203,13 +215,19 @@ def run_experiment(params: ParameterSet, *, duration: float = DURATION_S,
         more = {}
         for label, name in laws.items():
             cb = (lambda f, c=label: progress(f"{c}, N = {n + 2}", f)) if progress else None
-            run = simulate(params, controller=name, duration=duration, modes=n + 2, progress=cb)
+            run = simulate(params, controller=name, duration=duration, modes=n + 2, progress=cb,
+                           voltage=voltage)
             compile_s += run.compile_time_s
             more[label] = controller_metrics(run, params)
         metrics["truncation"] = truncation_metrics(metrics["controllers"], more, modes=n)
     metrics["compile_time_s"] = compile_s
     metrics["wall_time_s"] = time.perf_counter() - start
-    return ExperimentResult(params=params, duration_s=float(duration), runs=runs, metrics=metrics)
+    if voltage is not None:
+        metrics["voltage_file"] = voltage.source.partition(": ")[2] or None
+    if params.trajectory.kind == "file":
+        metrics["reference_file"] = params.trajectory.file
+    return ExperimentResult(params=params, duration_s=float(duration), runs=runs, metrics=metrics,
+                            voltage=voltage)
 
 
 def experiment_laws(params: ParameterSet,
@@ -236,11 +254,18 @@ def experiment_laws(params: ParameterSet,
 
 def run_law(params: ParameterSet, *, duration: float = DURATION_S,
             progress: Callable[[str, float], None] | None = None,
-            truncation: bool = True, shaper_source: str = "configured") -> ExperimentResult:
-    """Simulate the configured law alone on the paper's trajectory (``flexdesign run``): its
-    metrics, the tip's included, and (``truncation``) the same run with two more modes."""
+            truncation: bool = True, shaper_source: str = "configured",
+            voltage: VoltageSignal | None = None) -> ExperimentResult:
+    """Simulate the configured law alone on the configured reference (``flexdesign run``): its
+    metrics, the tip's included, and (``truncation``) the same run with two more modes.
+
+    With ``voltage`` the run is the open loop: the law ``open_loop`` (whatever the config's)
+    applies the signal (:func:`flexdesign.inputsignals.read_voltage`; ``flexdesign run
+    --voltage``)."""
+    if voltage is not None and not law_for(params).voltage_input:
+        params = params.with_overrides({"controller": {"law": "open_loop"}})
     return run_experiment(params, duration=duration, controllers=(None,), progress=progress,
-                          truncation=truncation, shaper_source=shaper_source)
+                          truncation=truncation, shaper_source=shaper_source, voltage=voltage)
 
 
 def _timeseries_csv(result: ExperimentResult) -> bytes:

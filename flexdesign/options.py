@@ -155,6 +155,10 @@ OPTIONS: dict[str, dict] = {
                "file.py:Class) at its defaults or a config FILE.toml (its [controller]), each optionally "
                f"+SHAPER (lqg+zvd); default {','.join(D.COMPARE_LAWS)}"),
     "shaper": _o(None, ("zv", "zvd", "ei"), "shape every law's reference (designed from its own loop)"),
+    "voltage": _o(None, "FILE", "open loop: no controller (law open_loop), the voltage of FILE drives "
+                  "the plant, held over each sample; CSV (header row) or Parquet with columns t [s], "
+                  "u [V]; held at its last value past its end (default --duration: the file's last "
+                  "time; docs/inputs.md)"),
 }
 #: The check's criteria: library keyword -> option (check, robustness, tune, compare).
 CHECK = {"min_phase_margin_deg": "min_phase_margin", "min_gain_margin_db": "min_gain_margin",

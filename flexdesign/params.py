@@ -290,7 +290,13 @@ def _controller_from_state(law: str, values: tuple) -> ControllerParams:
 
 @dataclass(frozen=True)
 class TrajectoryParams(_Validated):
-    """Desired trajectory (50)-(51), optionally shaped (:mod:`flexdesign.shaping`)."""
+    """Desired trajectory: the paper's (50)-(51), optionally shaped (:mod:`flexdesign.shaping`),
+    or a reference read from a file (``kind = "file"``, :mod:`flexdesign.inputsignals`).
+
+    ``file`` is stored as an absolute path: a relative one is found from the config file's folder
+    (:func:`load_params`; the current folder for :meth:`ParameterSet.with_overrides` without
+    ``base_dir``).  A file's reference is read when a loop is built from the parameter set.
+    """
 
     _section = "trajectory"
     t_m: float = _f("s", "move duration t_m")
@@ -302,11 +308,27 @@ class TrajectoryParams(_Validated):
                                     "least-damped flexible pole of the loop)", optional=True)
     shaper_damping: float = _f("1", "design damping ratio of the shaper (unset: that pole's)",
                                "ratio", optional=True)
+    kind: str = field(default="paper", metadata={"info": FieldInfo(
+        "", "the reference: the paper's trajectory (50)-(51) or a file's (trajectory.file)",
+        "choice", choices=("paper", "file"))})
+    file: str = field(default="", metadata={"info": FieldInfo(
+        "", "the reference's file for kind = 'file': CSV or Parquet, columns t [s], theta_d "
+        "[rad], optionally theta_d_dot [rad/s], theta_d_ddot [rad/s2] (docs/inputs.md)", "path")})
 
     def _check(self) -> None:
         if not self.t_f > self.t_m:
             raise ParameterError(f"trajectory.t_f: must be > trajectory.t_m ({self.t_m:g} s), "
                                  f"got {self.t_f:g}")
+        if self.kind == "file" and not self.file:
+            raise ParameterError("trajectory.file: kind = 'file' needs the reference's file "
+                                 "(trajectory.file = \"ref.csv\"), got none")
+        if self.kind == "paper" and self.file:
+            raise ParameterError(f"trajectory.file: is read with kind = 'file' only; kind is "
+                                 f"'paper' (set trajectory.kind = \"file\"), got {self.file!r}")
+        if self.kind == "file" and self.shaper != "none":
+            raise ParameterError(f"trajectory.shaper: shapes the paper's trajectory; with kind = "
+                                 f"'file' shape the reference before writing the file (shaper = "
+                                 f"\"none\"), got {self.shaper!r}")
 
 
 @dataclass(frozen=True)
@@ -474,6 +496,12 @@ def _merge_config(base: Mapping[str, Any], override: Mapping[str, Any],
             law, ctrl = named, {}
     out = _merge(base, override, "")
     out["controller"] = {"law": law, **_update(ctrl, new)}
+    traj = override.get("trajectory")
+    if isinstance(traj, Mapping) and isinstance(traj.get("file"), str) and traj["file"]:
+        # a relative reference file is the config's: found from its folder, stored absolute
+        path = Path(traj["file"]).expanduser()
+        out["trajectory"]["file"] = str(path if path.is_absolute() else
+                                        Path(base_dir or Path.cwd()).resolve() / path)
     return out
 
 

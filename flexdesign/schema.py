@@ -51,9 +51,10 @@ __all__ = [
 #: The rules of a key: "positive" (> 0), "nonnegative" (>= 0), "any" (finite), "ratio"
 #: (0 <= v < 1), "fraction" (0 < v <= 1), "probability" (0 <= v <= 1), "positive_or_inf" (> 0,
 #: inf allowed), "choice" (one of the key's choices), "bool", "count" (integer >= 1, or >=
-#: ``FieldInfo.min_count``), "seed" (integer >= 0), "names" (a comma-separated list of names).
+#: ``FieldInfo.min_count``), "seed" (integer >= 0), "names" (a comma-separated list of names),
+#: "path" (a file's path as text; empty: none).
 RULES: tuple[str, ...] = ("positive", "nonnegative", "any", "ratio", "fraction", "probability",
-                          "positive_or_inf", "choice", "bool", "count", "seed", "names")
+                          "positive_or_inf", "choice", "bool", "count", "seed", "names", "path")
 #: The rules of a real number (the others: a string, a switch, an integer, a list of names).
 NUMERIC_RULES: tuple[str, ...] = ("positive", "nonnegative", "any", "ratio", "fraction",
                                   "probability", "positive_or_inf")
@@ -70,6 +71,7 @@ _RULE_TEXT = {
     "positive_or_inf": "must be > 0 (inf allowed)",
     "bool": "must be true or false",
     "names": "must be a comma-separated list of names",
+    "path": "must be a file's path (text; empty: none)",
 }
 _BOUNDS = {  # rule: (low, low admissible, high, high admissible)
     "positive": (0.0, False, math.inf, True),
@@ -194,6 +196,8 @@ def _broken(info: FieldInfo, value: Any) -> str | None:
     if rule == "names":
         ok = isinstance(value, str) and all(n.strip() for n in value.split(","))
         return None if ok else rule_text(info)
+    if rule == "path":
+        return None if isinstance(value, str) else rule_text(info)
     if rule in INTEGER_RULES:
         ok = (not isinstance(value, bool) and isinstance(value, int) and value >= info._low_count()
               and (info.max_count is None or value <= info.max_count))

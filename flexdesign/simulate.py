@@ -5,7 +5,10 @@
   integrated between samples by RK4 sub-steps.  One sample is a CasADi Function
   (:func:`flexdesign.closedloop.sampled_loop`); ``mapaccum`` turns it into a loop over a chunk of
   samples that is compiled to native code, so no Python runs per sample.  Chunks give progress
-  reports and early divergence detection.
+  reports and early divergence detection.  What the loop receives at each sample is one column
+  of the chunk's input rows: t_k, and where the loop has them its per-sample inputs (a file's
+  reference, the voltage signal of an open-loop run: :attr:`SampledLoop.inputs`), sampled in
+  numpy once per run.
 - ``mode="continuous"``: the continuous-time closed loop (controller evaluated continuously, ideal
   sensors) integrated by CVODES with tight tolerances; the reference for the FMU cross-check.
 
@@ -27,6 +30,7 @@ from .compile import compile_function
 from .controllers import law_for
 from .defaults import DURATION_S
 from .errors import ParameterError, SimulationDiverged
+from .inputsignals import VoltageSignal
 from .params import ParameterSet
 from .schema import DURATION, FieldInfo, check
 from .system import SymbolicSystem, override_vector
@@ -109,17 +113,19 @@ def _chunk_function(loop: SampledLoop, chunk: int) -> ca.Function:
 
     The parameter vector rides along in the accumulated state (Xp = [X; p]) instead of being a
     mapped input: broadcasting p to every sample would cost more than the model itself.  Only the
-    last state is returned.
+    last state is returned.  ``t_k`` holds a column per sample: t_k, then the loop's per-sample
+    inputs (:attr:`SampledLoop.inputs`; none: a row of times).
     """
     def build() -> ca.Function:
         x = ca.SX.sym("X", loop.step.size1_in(0))
         p = ca.SX.sym("p", loop.step.size1_in(2))
-        t_k = ca.SX.sym("t_k")
-        x_next, sig = loop.step(x, t_k, p)
+        m = len(loop.inputs)
+        t_k = ca.SX.sym("t_k", 1 + m)
+        x_next, sig = loop.step(x, t_k[0], p, t_k[1:]) if m else loop.step(x, t_k, p)
         carry = ca.Function("carry", [ca.vertcat(x, p), t_k], [ca.vertcat(x_next, p), sig])
         acc = carry.mapaccum(f"acc{chunk}", chunk)
         xp0 = ca.MX.sym("Xp", acc.size1_in(0))
-        t_row = ca.MX.sym("t_k", 1, chunk)
+        t_row = ca.MX.sym("t_k", 1 + m, chunk)
         xs, sigs = acc(xp0, t_row)
         wrapped = ca.Function(f"chunk{chunk}", [xp0, t_row], [xs[:, -1], sigs])
         return compile_function(wrapped, what=f"the simulation loop of {loop.law.name}, "
@@ -150,7 +156,8 @@ class CompiledLoop:
         fun = _chunk_function(loop, self.chunk)
         n_x, n_p = len(loop.states), len(loop.parameters)
         self._xp = np.zeros(n_x + n_p)
-        self._t = np.zeros(self.chunk)
+        # C order (chunk, 1 + m) == CasADi's (1 + m, chunk): one sample's inputs side by side
+        self._t = np.zeros((self.chunk, 1 + len(loop.inputs)))
         self._xp_next = np.zeros(n_x + n_p)
         self._sig = np.zeros((self.chunk, len(loop.signals)))  # C order == CasADi's (n_sig, chunk)
         self._buf, self._trigger = fun.buffer()
@@ -169,7 +176,8 @@ class CompiledLoop:
         return n
 
     def run(self, p: np.ndarray, duration: float, *, x0: np.ndarray | None = None,
-            progress: Callable[[float], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+            progress: Callable[[float], None] | None = None,
+            voltage: VoltageSignal | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Simulate ``duration`` seconds with parameter vector ``p``.
 
         Parameters
@@ -183,6 +191,8 @@ class CompiledLoop:
             State at t = 0 (default: ``loop.init`` applied to the table start values and ``p``).
         progress : callable, optional
             Called with the completed fraction after each chunk.
+        voltage : VoltageSignal, optional
+            The voltage signal a law with ``voltage_input`` reads (the open loop).
 
         Returns
         -------
@@ -195,6 +205,8 @@ class CompiledLoop:
         ------
         SimulationDiverged
             NaN/inf or a signal beyond :data:`BOUNDS`; names the time and the signal.
+        ParameterError
+            A law that reads a voltage signal without ``voltage``.
         """
         loop = self.loop
         n = self.samples(duration)
@@ -203,12 +215,15 @@ class CompiledLoop:
             x0 = np.asarray(loop.init(np.array([v.value for v in loop.states]), p)).ravel()
         n_chunks = -(-n // self.chunk)
         t_all = np.arange(n_chunks * self.chunk) * loop.period
+        rows = loop.input_rows(t_all, voltage=voltage) if loop.inputs else None
         out = np.empty((n_chunks * self.chunk, len(loop.signals)))
         self._xp[:len(x0)] = x0
         self._xp[len(x0):] = p
         for j in range(n_chunks):
             sl = slice(j * self.chunk, (j + 1) * self.chunk)
-            self._t[:] = t_all[sl]
+            self._t[:, 0] = t_all[sl]
+            if rows is not None:
+                self._t[:, 1:] = rows[sl]
             self._trigger()
             out[sl] = self._sig
             # the last chunk may run past the duration: what happens there is not this run's (a
@@ -242,8 +257,11 @@ def simulate(params: ParameterSet, *, controller: str | None = None, duration: f
              mode: str = "sampled", ideal: bool | None = None, modes: int | None = None,
              substeps: int | None = None, overrides: Mapping[str, float] | None = None,
              progress: Callable[[float], None] | None = None,
-             design: Mapping[str, float] | None = None) -> SimulationResult:
-    """Simulate the closed loop on the paper's trajectory with one control law.
+             design: Mapping[str, float] | None = None,
+             voltage: VoltageSignal | None = None) -> SimulationResult:
+    """Simulate the closed loop with one control law on the configured reference (the paper's
+    trajectory, or a file's with ``[trajectory] kind = "file"``), or the open loop driven by a
+    voltage signal (law ``open_loop``).
 
     Parameters
     ----------
@@ -270,6 +288,9 @@ def simulate(params: ParameterSet, *, controller: str | None = None, duration: f
         The law's designed values by key, held fixed instead of the design step's on ``params``
         (e.g. the nominal design of a study, :func:`flexdesign.design.nominal_design`, run on a
         drawn plant); the design step computes only those not given.
+    voltage : VoltageSignal, optional
+        The voltage signal of a law that reads one (``open_loop``:
+        :func:`flexdesign.inputsignals.read_voltage`), in both modes.
 
     Raises
     ------
@@ -279,7 +300,8 @@ def simulate(params: ParameterSet, *, controller: str | None = None, duration: f
     check("duration", DURATION, duration)
     if mode == "continuous":
         return _simulate_continuous(params, controller=controller, duration=float(duration),
-                                    modes=modes, overrides=overrides, design=design)
+                                    modes=modes, overrides=overrides, design=design,
+                                    voltage=voltage)
     check("mode", _MODE, mode)
     t0 = time.perf_counter()
     loop = sampled_loop(params, controller=controller, modes=modes, ideal=ideal,
@@ -289,7 +311,7 @@ def simulate(params: ParameterSet, *, controller: str | None = None, duration: f
     runner = compiled_loop(loop, chunk=min(_CHUNK, max(n, 1)))
     compile_time = time.perf_counter() - t0
     start = time.perf_counter()
-    t, out = runner.run(p, duration, progress=progress)
+    t, out = runner.run(p, duration, progress=progress, voltage=voltage)
     wall = time.perf_counter() - start
     signals = {v.name: out[:, i].copy() for i, v in enumerate(loop.signals)}
     return SimulationResult(t=t.copy(), signals=signals, controller=loop.law.name,
@@ -332,9 +354,11 @@ def simulate_system(system: SymbolicSystem, *, duration: float, dt_out: float,
 
 def _simulate_continuous(params: ParameterSet, *, controller: str | None, duration: float,
                          modes: int | None, overrides: Mapping[str, float] | None,
-                         design: Mapping[str, float] | None = None) -> SimulationResult:
+                         design: Mapping[str, float] | None = None,
+                         voltage: VoltageSignal | None = None) -> SimulationResult:
     t0 = time.perf_counter()
-    system = closed_loop_system(params, controller=controller, modes=modes, design=design)
+    system = closed_loop_system(params, controller=controller, modes=modes, design=design,
+                                voltage=voltage)
     p = override_vector(system.parameters, overrides)
     compile_time = time.perf_counter() - t0
     start = time.perf_counter()

@@ -46,7 +46,8 @@ given (a law whose designed numbers are all ``"plant"`` ones is unaffected).
 The measured signals a law reads (:data:`INPUTS`) are those of the digital controller: the
 quantised hub angle and its velocity estimate, the strain gauge's curvature w''(x_g) and its rate
 estimate (the root moment is ``EI w''(0)``: a law calibrates it with a parameter of its own), the
-reference theta_d and its two derivatives, and time.
+reference theta_d and its two derivatives, time, and the voltage of a signal given with the run
+(``u_in``, read by a law with ``voltage_input``: the open-loop law).
 
 :func:`check_law` runs every check of a law's tables and equations once and raises
 :class:`LawError` naming the law and what is wrong; the loader applies it to user laws, the tests
@@ -93,7 +94,8 @@ __all__ = [
 ]
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
-_RULES = tuple(r for r in RULES if r not in ("seed", "names"))  # a law's table: no seeds, lists
+_RULES = tuple(r for r in RULES if r not in ("seed", "names", "path"))  # a law's table: no
+# seeds, lists or paths
 
 
 class LawError(ParameterError):
@@ -110,12 +112,15 @@ INPUTS: tuple[tuple[str, str, str], ...] = (
     ("theta_d_dot", "rad/s", "desired hub velocity"),
     ("theta_d_ddot", "rad/s2", "desired hub acceleration"),
     ("t", "s", "time of the sample"),
+    ("u_in", "V", "voltage of the run's input signal at the sample (a law with voltage_input: "
+     "flexdesign run --voltage; 0 otherwise)"),
 )
 
 #: Names a law's parameters, states and signals must not take (plant, sensors, trajectory and the
 #: loop's own signals share the namespace of the compiled loop and of the FMUs).
 RESERVED: frozenset[str] = frozenset({
-    "theta", "theta_dot", "theta_d", "theta_d_dot", "theta_d_ddot", "e", "u", "u_applied", "w0pp",
+    "theta", "theta_dot", "theta_d", "theta_d_dot", "theta_d_ddot", "e", "u", "u_applied", "u_in",
+    "theta_m", "w0pp_m", "w0pp",
     "w0pp_dot", "w_tip", "friction", "t", "time", "tau_d", "p", "x", "z", "J_h", "EI", "rho", "l",
     "F_C", "F_SC", "F_V", "theta_dot_s", "J_p", "zeta", "u_max", "v_stick", "t_stick", "sigma_0",
     "sigma_1", "t_m", "t_f", "R", "encoder_resolution", "strain_noise_std", "velocity_cutoff",
@@ -138,6 +143,7 @@ class Inputs:
     theta_d_dot: ca.SX
     theta_d_ddot: ca.SX
     t: ca.SX
+    u_in: ca.SX | float = 0.0
 
 
 @dataclass(frozen=True)
@@ -374,6 +380,9 @@ class Law:
     #: their final values (``final_estimates`` of :func:`flexdesign.metrics.controller_metrics`,
     #: ``<name>_hat_final`` of the batch table).
     reported_estimates: ClassVar[tuple[tuple[str, str], ...]] = ()
+    #: The law reads a voltage signal given with the run (:attr:`Inputs.u_in`: the law
+    #: ``open_loop``, ``flexdesign run --voltage``): the loop takes it as a per-sample input.
+    voltage_input: ClassVar[bool] = False
 
     # -- what a subclass provides ------------------------------------------------------------
     def equations(self, x: ca.SX, y: Inputs, p: Mapping[str, Any]) -> Outputs:

@@ -32,6 +32,7 @@ from ..schema import check_value, did_you_mean
 from .adaptive import VARIANTS, AdaptiveLaw
 from .base import Law, LawError, check_law
 from .lqg import LqgLaw
+from .open_loop import OpenLoopLaw
 from .pd_strain import PdStrainLaw
 
 __all__ = ["LAWS", "BUILT_IN_ESTIMATES", "resolve_spec", "get_law", "law_table_values", "law_for",
@@ -42,6 +43,7 @@ LAWS: dict[str, Callable[[], Law]] = {
     **{name: (lambda n=name: AdaptiveLaw(n)) for name in VARIANTS},
     "pd_strain": PdStrainLaw,
     "lqg": LqgLaw,
+    "open_loop": OpenLoopLaw,
 }
 
 

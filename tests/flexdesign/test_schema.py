@@ -48,7 +48,8 @@ def _schemas() -> dict[str, dict[str, FieldInfo]]:
     out = {f"config [{s}]": {f"{s}.{k}": v for k, v in _infos(cls).items()}
            for s, cls in _SECTIONS.items() if _infos(cls)}
     for name in LAWS:
-        out[f"law {name}"] = {f"controller.{p.key}": p.info for p in get_law(name).parameters}
+        if get_law(name).parameters:  # open_loop has no keys
+            out[f"law {name}"] = {f"controller.{p.key}": p.info for p in get_law(name).parameters}
     out["uncertainty spec"] = dict(UNCERTAINTY_KEYS)
     out["tune spec"] = dict(tune.SPEC_KEYS)
     out["command line"] = {"--" + k.replace("_", "-"): v for k, v in options.RULES_OF.items()}
@@ -67,7 +68,7 @@ def _bad(info: FieldInfo):
         return (1 if info.rule == "count" else 0) - 1 if info.min_count is None else info.min_count - 1
     return {"positive": -1.0, "nonnegative": -1.0, "any": math.inf, "ratio": 1.0, "fraction": 0.0,
             "probability": 1.5, "positive_or_inf": 0.0, "choice": "no such choice", "bool": 1,
-            "names": "a,,b"}[info.rule]
+            "names": "a,,b", "path": 1.0}[info.rule]
 
 
 def test_every_table_is_walked():
