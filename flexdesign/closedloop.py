@@ -69,6 +69,7 @@ from .trajectory import shaped_reference_expressions, trajectory_shaper
 __all__ = [
     "COMMON_SIGNALS",
     "PLANT_SIGNALS",
+    "MEASURED_SIGNALS",
     "MEASURED",
     "CONTROLLER_INPUTS",
     "REFERENCE_INPUTS",
@@ -110,13 +111,22 @@ COMMON_SIGNALS: tuple[Variable, ...] = (
 )
 #: Signals computed by the plant from its state (and the applied voltage), at any time.
 PLANT_SIGNALS: tuple[str, ...] = ("theta", "theta_dot", "w0pp", "w_tip", "friction")
+#: What the digital controller read at the sample: the encoder's quantised hub angle and the
+#: strain gauge's reading (noise, A/D quantisation); the true signals with ideal sensors and in
+#: the continuous loop.  A rig's log holds these (with t and u).
+MEASURED_SIGNALS: tuple[Variable, ...] = (
+    Variable("theta_m", "rad", "hub angle the controller read at the sample (encoder, quantised)"),
+    Variable("w0pp_m", "1/m", "gauge curvature the controller read at the sample (noise, A/D "
+             "quantisation)"),
+)
 
 
 def loop_signals(law: Law) -> tuple[Variable, ...]:
     """The signals a loop with ``law`` records and outputs, in order: the common ones with the
-    law's own between ``w_tip`` and ``friction``."""
+    law's own between ``w_tip`` and ``friction``, then the measured ones
+    (:data:`MEASURED_SIGNALS`)."""
     own = tuple(Variable(s.name, s.unit, s.description) for s in law.signals)
-    return COMMON_SIGNALS[:-1] + own + COMMON_SIGNALS[-1:]
+    return COMMON_SIGNALS[:-1] + own + COMMON_SIGNALS[-1:] + MEASURED_SIGNALS
 
 
 #: True plant signals the sensors of the digital controller read at a sample (the input ``y`` of
@@ -517,7 +527,7 @@ def closed_loop_system(params: ParameterSet, *, controller: str | None = None,
                         u_in=u_in)
     ode = ca.substitute(ca.vertcat(po.ode, column(c.next)), u_sym, c.u)
     signals = loop_signals(law)
-    sig = _signals(po, c, e, ref[0])
+    sig = _signals(po, c, e, ref[0]) | {"theta_m": po.theta, "w0pp_m": po.gauge}  # ideal
     y = ca.substitute(ca.vertcat(*(sig[v.name] for v in signals)), u_sym, c.u)
     return SymbolicSystem("closed_loop", f"flexible arm + {law.name} controller + trajectory",
                           t, ca.vertcat(xp, xc), u, p, ode, y, xp_table + xc_table, inputs,
@@ -1011,14 +1021,18 @@ def _build_sampled(plant: Plant, law: Law, params: ParameterSet, xp_table, xc_ta
            if params.trajectory.kind == "file" else _loop_reference(t_k, par, params.trajectory))
     u_in = rr.get("u_in", 0.0)
 
+    seen: dict[str, ca.SX] = {}  # what the controller read (theta_m, w0pp_m)
+
     def sensors(y_: ca.SX, xs_: ca.SX) -> tuple[dict[str, ca.SX], ca.SX]:
         theta, theta_dot, w0pp, w0pp_dot = ca.vertsplit(y_)
         if ideal:
+            seen.update(theta_m=theta, w0pp_m=w0pp)
             return dict(theta=theta, theta_dot=theta_dot, w0pp=w0pp, w0pp_dot=w0pp_dot), xs_
         normal, rng_next = rng_normal(xs_[n_sens:])
         m, sens_next = measure(theta, w0pp, par["strain_noise_std"] * normal, xs_[:n_sens],
                                par=par, period=h, estimator=estimator, theta_dot=theta_dot,
                                w0pp_dot=w0pp_dot, gauge_adc=params.sensors.gauge_adc_bits > 0)
+        seen.update(theta_m=m.theta, w0pp_m=m.w0pp)
         return (dict(theta=m.theta, theta_dot=m.theta_dot, w0pp=m.w0pp, w0pp_dot=m.w0pp_dot),
                 ca.vertcat(sens_next, rng_next))
 
@@ -1033,7 +1047,7 @@ def _build_sampled(plant: Plant, law: Law, params: ParameterSet, xp_table, xc_ta
     c, e = cs.law_outputs
     xc_next, applied = cs.law_next, cs.applied
     xs_next = ca.vertcat(cs.sensors_next, cs.line_next)
-    csig = _signals(None, c, e, ref[0])
+    csig = _signals(None, c, e, ref[0]) | seen
     signals = loop_signals(law)
     controller_signals = [v.name for v in signals if v.name not in PLANT_SIGNALS]
     update = ca.Function("update", [y, z, t_k, p, *extra],

@@ -112,7 +112,8 @@ def run_plot(run: SimulationResult, params: ParameterSet) -> Figure:
         a[4].axhline(sign * 1e3 * TIP_SETTLING_BAND_M, color="gray", ls=":", lw=0.8)
     a[4].set_ylabel("w(l) [mm]")
     a[4].set_title("(e) tip deflection (dotted: settling band)")
-    common = {"theta", "theta_dot", "theta_d", "e", "u", "w0pp", "w_tip", "friction"}
+    common = {"theta", "theta_dot", "theta_d", "e", "u", "w0pp", "w_tip", "friction", "theta_m",
+              "w0pp_m"}
     own = [n for n in run.signals if n not in common and not np.all(np.isnan(run[n]))]
     for name in own:
         a[5].plot(t, run[name], lw=0.8, label=f"{name} [{run.units.get(name, '')}]")

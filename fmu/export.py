@@ -130,6 +130,8 @@ def kind_model(kind: str, params: Any, *, timing: str = FMU_TIMING) -> tuple[Fmu
     if kind not in KINDS:
         raise FmuInputError(f"unknown FMU kind {kind!r}; choose one of {sorted(KINDS)}")
     Variant(timing=timing)
+    if kind != "plant":
+        _check_paper_inputs(kind, params)
     if timing == "sampled" or kind == "plant":
         loop = closedloop.sampled_loop(params)
         builder = {"closed-loop": sampled_closed_loop, "plant": sampled_plant,
@@ -146,6 +148,23 @@ def kind_model(kind: str, params: Any, *, timing: str = FMU_TIMING) -> tuple[Fmu
                               plant=closedloop.build_plant(params) if kind == "closed-loop"
                               else None)
     return with_nominals(model, loop_state_peaks(closedloop.sampled_loop(params))), system
+
+
+def _check_paper_inputs(kind: str, params: Any) -> None:
+    """The closed-loop and controller FMUs compute the paper's reference (50)-(51) from time
+    inside; a file's reference or an open-loop voltage signal is not an input of theirs yet
+    (the plant FMU takes the voltage ``u`` as its input: it drives an open loop as it is)."""
+    from flexdesign.controllers import law_for
+
+    if params.trajectory.kind != "paper":
+        raise FmuInputError(f"trajectory.kind: the {kind} FMU computes the paper's reference "
+                            f"(50)-(51) inside; a reference from a file is not an FMU input yet "
+                            f"(export with trajectory.kind = \"paper\"), got "
+                            f"{params.trajectory.kind!r}")
+    if law_for(params).voltage_input:
+        raise FmuInputError(f"controller.law: {law_for(params).name!r} is driven by a voltage "
+                            f"signal; there is no {kind} FMU of it: export the plant FMU "
+                            "(--kind plant), whose input u is the voltage")
 
 
 def _csv(reference: Reference, names: list[str], with_inputs: bool) -> str:
