@@ -209,7 +209,8 @@ class BatchResult:
 _KIND_DEFAULT = {"float": math.nan, "bool": None, "int": None, "str": ""}
 _LOOPS: LruCache[tuple] = LruCache(
     "batch.prepared_loops", maxsize=16,
-    holds="(loop, runner, parameter names, start state) of a run by structure_key")
+    holds="(loop, runner, parameter names, start state) of a run by structure_key and the "
+          "reference file")
 
 
 def _prepared_loop(params: ParameterSet, options: BatchOptions) -> tuple:
@@ -222,7 +223,8 @@ def _prepared_loop(params: ParameterSet, options: BatchOptions) -> tuple:
         runner = compiled_loop(loop, chunk=min(1000, n))
         start = np.array([v.value for v in loop.states])
         return loop, runner, tuple(v.name for v in loop.parameters), start
-    return _LOOPS.get(key, build)
+    # a reference file is a value of the loop's (its samples), not of its structure: one loop each
+    return _LOOPS.get((*key, params.trajectory.file), build)
 
 
 def run_metrics(t: np.ndarray, signals: np.ndarray, params: ParameterSet,
@@ -250,6 +252,7 @@ def _simulate_run(params: ParameterSet, options: BatchOptions,
     x0 = np.asarray(loop.init(x, p)).ravel()
     row: dict[str, Any] = {"substeps": loop.substeps, "diverged": False,
                            "diverged_time_s": math.nan, "diverged_signal": ""}
+    runner.loop = loop  # the runner is shared by the structure's loops: this one's reference
     try:
         t, sig = runner.run(p, options.duration, x0=x0)
     except SimulationDiverged as exc:

@@ -227,3 +227,22 @@ def test_a_bad_reference_file_exits_2_naming_the_problem(tmp_path, capsys, case)
     err = capsys.readouterr().err
     assert err.startswith("flexdesign run: error: trajectory.file: ") and "Traceback" not in err
     assert __import__("re").search(match.replace("'u'", "'theta_d'"), err), err
+
+
+def test_the_batch_engine_runs_each_reference_file_of_one_structure(tmp_path):
+    """Two reference files, one loop structure: each batch run follows its own file (the
+    compiled loop is shared, the samples are not) and gives the metrics simulate gives."""
+    from flexdesign.batch import BatchOptions, run_batch
+    from flexdesign.metrics import table_values
+
+    t = np.arange(0.0, 1.0 + 1e-9, 1e-3)
+    ref = reference(PD.trajectory, t)
+    got, expected = [], []
+    for scale in (1.0, 0.5):
+        path = _write(tmp_path / f"ref{scale}.csv", {"t": t, **{n: scale * r for n, r in zip(
+            ("theta_d", "theta_d_dot", "theta_d_ddot"), ref, strict=True)}})
+        params = _with_file(PD, path)
+        table = run_batch(params, [{}], options=BatchOptions(duration=1.0), progress=False).table
+        got.append(table.column("move_error_max_rad")[0].as_py())
+        expected.append(table_values(simulate(params, duration=1.0), params)["move_error_max_rad"])
+    assert got == expected and got[0] > 1.5 * got[1]
