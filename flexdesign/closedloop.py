@@ -17,6 +17,13 @@
   a law's design step receives: the laws sit below this module and never import it, so the model
   a design step needs is passed to it here (``docs/architecture.md``).
 
+What comes from outside the loop at each sample besides t_k -- a file's reference
+(``[trajectory] kind = "file"``) and the voltage signal of an open-loop run (a law with
+``voltage_input``, :mod:`flexdesign.controllers.open_loop`) -- is a per-sample input ``r_k`` of
+the sampled step (:func:`sample_input_variables`; :mod:`flexdesign.inputsignals` samples it), and
+an expression of time in the continuous loop; with neither, the step is ``(X, t_k, p)`` and
+computes (50)-(51) from t_k as before.
+
 All four use the same expression builders (:meth:`flexdesign.plant.Plant.equations`, the control
 law's :meth:`~flexdesign.controllers.Law.equations`,
 :func:`flexdesign.trajectory.reference_expressions`), and every parameter is a symbol, so
