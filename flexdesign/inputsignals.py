@@ -14,8 +14,10 @@ is one piecewise polynomial, and its rate and acceleration are that polynomial's
 - ``theta_d`` only: the cubic spline through the samples with not-a-knot ends
   (``scipy.interpolate.CubicSpline``);
 - ``theta_d`` and ``theta_d_dot``: the cubic Hermite polynomial matching both at every sample;
-- all three: the quintic Hermite polynomial matching all three
-  (``scipy.interpolate.BPoly.from_derivatives``), so the samples are reproduced exactly.
+- all three: the quintic Hermite polynomial matching all three (what
+  ``scipy.interpolate.BPoly.from_derivatives`` builds; its coefficients are written here in
+  closed form, vectorised, because that function loops in Python: 2 s for a 30 s file at 1 kHz),
+  so the samples are reproduced exactly.
 
 ``theta_d_ddot`` without ``theta_d_dot`` is refused.  Before the file's first time and after its
 last the reference holds the first / last value with rate and acceleration 0: a run longer than
@@ -38,7 +40,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
-from scipy.interpolate import BPoly, CubicSpline, PPoly
+from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
 
 from .cache import LruCache
 from .errors import ParameterError
@@ -160,11 +162,26 @@ def reference_from_samples(t: Sequence[float], theta_d: Sequence[float],
                              "its cubic spline)")
     if theta_d_dot is None:
         return FileReference(CubicSpline(t, y, bc_type="not-a-knot"), "cubic spline", source)
-    ders = [y, np.asarray(theta_d_dot, dtype=float)]
-    if theta_d_ddot is not None:
-        ders.append(np.asarray(theta_d_ddot, dtype=float))
-    poly = PPoly.from_bernstein_basis(BPoly.from_derivatives(t, np.column_stack(ders)))
-    return FileReference(poly, "quintic Hermite" if len(ders) == 3 else "cubic Hermite", source)
+    yd = np.asarray(theta_d_dot, dtype=float)
+    if theta_d_ddot is None:
+        return FileReference(CubicHermiteSpline(t, y, yd), "cubic Hermite", source)
+    return FileReference(_quintic_hermite(t, y, yd, np.asarray(theta_d_ddot, dtype=float)),
+                         "quintic Hermite", source)
+
+
+def _quintic_hermite(t: np.ndarray, y: np.ndarray, yd: np.ndarray, ydd: np.ndarray) -> PPoly:
+    """The piecewise quintic matching value, rate and acceleration at every sample: on
+    [t_i, t_i+1], s = t - t_i, h = t_i+1 - t_i, p(s) = y_i + y'_i s + y''_i s^2 / 2
+    + a_3 s^3 + a_4 s^4 + a_5 s^5 with a_3..a_5 solving p, p', p'' = y, y', y'' at s = h."""
+    h = np.diff(t)
+    y0, y1, d0, d1, e0, e1 = y[:-1], y[1:], yd[:-1], yd[1:], ydd[:-1], ydd[1:]
+    r0 = y1 - y0 - d0 * h - e0 * h**2 / 2   # what the cubic part must add at s = h
+    r1 = (d1 - d0 - e0 * h) * h
+    r2 = (e1 - e0) * h**2
+    a3 = (20 * r0 - 8 * r1 + r2) / (2 * h**3)
+    a4 = (-30 * r0 + 14 * r1 - 2 * r2) / (2 * h**4)
+    a5 = (12 * r0 - 6 * r1 + r2) / (2 * h**5)
+    return PPoly(np.vstack([a5, a4, a3, e0 / 2, d0, y0]), t)
 
 
 def read_reference(path: str | Path, *, what: str = "trajectory.file",

@@ -44,14 +44,14 @@ def _with_file(params, path):
 
 
 def test_a_file_of_the_papers_reference_with_its_derivatives_reproduces_the_papers_run(tmp_path):
-    """The quintic Hermite rule reproduces the samples, so the paper's law with realistic
-    sensors (quantised encoder, gauge noise) runs as on (50)-(51): measured 9e-12 rad, 9e-9 V."""
+    """The quintic Hermite rule reproduces the samples exactly (its power-basis coefficients at
+    a sample are the sample's value, rate and half acceleration), so the paper's law with
+    realistic sensors (quantised encoder, gauge noise) runs bit for bit as on (50)-(51)."""
     params = _with_file(PRESET, _paper_file(tmp_path, derivatives=True))
     assert structure_key(params) != structure_key(PRESET)
     a, b = simulate(PRESET, duration=4.0), simulate(params, duration=4.0)
-    np.testing.assert_array_equal(b["theta_d"], a["theta_d"])
-    np.testing.assert_allclose(b["theta"], a["theta"], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(b["u"], a["u"], rtol=0, atol=1e-6)
+    for name in ("theta_d", "theta", "u", "F_C_hat", "theta_m", "w0pp_m"):
+        np.testing.assert_array_equal(b[name], a[name])
 
 
 @pytest.mark.parametrize("mode", ["sampled", "continuous"])
@@ -75,7 +75,23 @@ def test_the_derivative_rule_and_the_hold_past_the_ends():
     np.testing.assert_allclose(d2, [1.8, 4.2, 0.0, 0.0], atol=1e-7)
     quintic = reference_from_samples(t, np.sin(t), np.cos(t), -np.sin(t))
     assert quintic.rule == "quintic Hermite"
-    np.testing.assert_allclose(quintic(t[::10])[2], -np.sin(t[::10]), atol=1e-6)
+    for k, f in enumerate((np.sin, np.cos, lambda x: -np.sin(x))):  # the samples, reproduced
+        np.testing.assert_allclose(quintic(t)[k], f(t), rtol=0, atol=1e-12)
+
+
+def test_the_quintic_hermite_is_scipys_on_uneven_samples():
+    """The closed-form coefficients are the polynomial BPoly.from_derivatives builds."""
+    from scipy.interpolate import BPoly
+
+    rng = np.random.default_rng(0)
+    t = np.cumsum(rng.uniform(0.5, 1.5, 40))
+    y, yd, ydd = rng.normal(size=(3, 40))
+    ours = reference_from_samples(t, y, yd, ydd)
+    theirs = BPoly.from_derivatives(t, np.column_stack([y, yd, ydd]))
+    tt = np.linspace(t[0], t[-1], 2001)
+    for k in range(3):
+        np.testing.assert_allclose(ours(tt)[k], theirs.derivative(k)(tt) if k else theirs(tt),
+                                   rtol=0, atol=1e-11)
     with pytest.raises(ParameterError, match="'theta_d_ddot' needs 'theta_d_dot'"):
         reference_from_samples(t, t, None, t)
 
