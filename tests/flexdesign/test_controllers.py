@@ -158,7 +158,8 @@ def test_the_adaptive_law_signals_and_parameters_keep_their_order():
     loop = sampled_loop(PARAMS)
     assert [v.name for v in loop.signals] == [
         "theta", "theta_dot", "theta_d", "e", "u", "w0pp", "w_tip", "s", "s_hat", "J_h_hat",
-        "EI_hat", "F_C_hat", "F_SC_hat", "F_V_hat", "friction"]
+        "EI_hat", "F_C_hat", "F_SC_hat", "F_V_hat", "friction",
+        "theta_m", "w0pp_m"]  # what the controller read, after the signals that were there before
     names = [v.name for v in loop.parameters]
     gains = ["Lambda", "k", "k_m", "k_r", "K_r", "T", "k_D", "gamma_1", "gamma_2", "Gamma_J_h",
              "Gamma_EI", "Gamma_F_C", "Gamma_F_SC", "Gamma_F_V", "EI_gauge", "theta_dot_s_reg"]

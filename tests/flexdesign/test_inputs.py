@@ -186,6 +186,7 @@ def test_the_closed_loop_fmu_refuses_inputs_it_does_not_take(tmp_path):
 
 # -- the command line -----------------------------------------------------------------------------
 
+@pytest.mark.slow  # cold: compiles the open loop at N and N + 2 and plots (7 s; 3 s cached)
 def test_run_voltage_writes_its_results(tmp_path, capsys):
     t = np.arange(0.0, 0.4 + 1e-9, 1e-3)
     u = np.where(t < 0.2, 8.0, -8.0)
