@@ -192,6 +192,10 @@ OPTIONS: dict[str, dict] = {
                f"names (default {','.join(D.EXCITE_KEYS)})"),
     "mode": _o(None, EXCITATION_MODE.choices, "a voltage to apply open loop (default) or a "
                "reference for the configured law (for an arm that must not run open loop)"),
+    "voltage": _o(None, "FILE", "open loop: no controller (law open_loop), the voltage of FILE drives "
+                  "the plant, held over each sample; CSV (header row) or Parquet with columns t [s], "
+                  "u [V]; held at its last value past its end (default --duration: the file's last "
+                  "time; docs/inputs.md)"),
 }
 #: The check's criteria: library keyword -> option (check, robustness, tune, compare).
 CHECK = {"min_phase_margin_deg": "min_phase_margin", "min_gain_margin_db": "min_gain_margin",
