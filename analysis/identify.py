@@ -755,8 +755,7 @@ def _refine(loop: SampledLoop, symbols: tuple[str, ...], keys: Sequence[Estimate
     except (ValueError, np.linalg.LinAlgError):
         return None
     # out of evaluations while creeping along a kink: accepted once the cost has settled
-    settled = (len(costs) > _SETTLE and min(costs[:-_SETTLE]) - min(costs)
-               <= IDENTIFY_SETTLED * min(costs))
+    settled = len(costs) > _SETTLE and min(costs[:-_SETTLE]) - min(costs) <= IDENTIFY_SETTLED
     if sol.status < 0 or (sol.status == 0 and not settled) or not np.all(np.isfinite(sol.x)):
         return None
     th, x0 = split(sol.x)

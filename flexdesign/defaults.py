@@ -91,10 +91,12 @@ IDENTIFY_MAX_ITERATIONS = 25
 #: leave for its solution to start the single-shooting phase from.
 IDENTIFY_MAX_DEFECT = 0.05
 #: Evaluations of the single-shooting phase (each one pass of the model and its sensitivities).
-IDENTIFY_MAX_REFINEMENTS = 40
-#: The single-shooting phase has settled when its last evaluations lowered the cost by less than
-#: this fraction (the cost's derivative jumps at the stick band, so the gradient never vanishes).
-IDENTIFY_SETTLED = 1e-6
+IDENTIFY_MAX_REFINEMENTS = 80
+#: The single-shooting phase has settled when its last eight evaluations lowered the weighted cost
+#: 1/2 sum r^2 by less than this (the cost's derivative jumps at the stick band, so the gradient
+#: never vanishes; moving one key by d standard errors changes the cost by d^2 / 2, so 0.05 is a
+#: third of a standard error).
+IDENTIFY_SETTLED = 0.05
 #: A key whose standard error exceeds this fraction of its estimate is reported unidentifiable.
 IDENTIFY_MAX_RELATIVE_ERROR = 0.5
 #: Clusters of the identification's robust covariance, s: residuals further apart than this are

@@ -47,6 +47,7 @@ from .metrics import (
 )
 from .params import ParameterSet
 from .progress import step
+from .rig import write_log
 from .simulate import SimulationResult, simulate
 from .trajectory import trajectory_shaper
 
@@ -309,6 +310,11 @@ def _write_outputs(result: ExperimentResult, out_dir: Path) -> list[Path]:
     else:
         run = next(iter(result.runs.values()))
         paths.append(save_figure(run_plot(run, result.params), out_dir / "run.png"))
+        if run.mode == "sampled":  # what a rig would have logged: flexdesign.rig's format
+            paths += write_log(out_dir / "log.csv", t=run.t, u=run["u"], theta=run["theta_m"],
+                               gauge=run["w0pp_m"],
+                               note=f"flexdesign run: {run.controller}, what the digital "
+                                    "controller commanded and read at each sample")
     traj = result.params.trajectory
     if traj.shaper != "none":
         data = sensitivity(("zv", "zvd", "ei"), traj.shaper_damping, np.linspace(0.7, 1.3, 121),
