@@ -26,7 +26,8 @@ DEFAULT_OUT = {"reproduce": "results/reproduce", "run": "results/run", "verify":
                "analyze": "results/analyze", "robustness": "results/robustness",
                "tune": "results/tune", "compare": "results/compare",
                "export-fmu": "results/export-fmu/closed-loop.fmu",
-               "export-ssp": "results/export-ssp/closed-loop.ssp", "excite": "results/excite"}
+               "export-ssp": "results/export-ssp/closed-loop.ssp", "excite": "results/excite",
+               "identify": "results/identify"}
 REQUIRED = {"export-fmu": ["--kind", "closed-loop"]}
 SPEC = ('runs = 4\nseed = 2\n[plant.F_C]\ndistribution = "uniform"\nrelative = true\nlow = 0.9\n'
         'high = 1.1\n')

@@ -174,4 +174,5 @@ def test_every_out_defaults_under_results():
                         "analyze": "results/analyze", "robustness": "results/robustness",
                         "tune": "results/tune", "export-fmu": "results/export-fmu/KIND.fmu",
                         "export-ssp": "results/export-ssp/closed-loop.ssp", "run": "results/run",
-                        "compare": "results/compare", "excite": "results/excite"}
+                        "compare": "results/compare", "excite": "results/excite",
+                        "identify": "results/identify"}
