@@ -28,7 +28,8 @@ DEFAULT_OUT = {"reproduce": "results/reproduce", "run": "results/run", "verify":
                "export-fmu": "results/export-fmu/closed-loop.fmu",
                "export-ssp": "results/export-ssp/closed-loop.ssp", "excite": "results/excite",
                "identify": "results/identify"}
-REQUIRED = {"export-fmu": ["--kind", "closed-loop"]}
+REQUIRED = {"export-fmu": ["--kind", "closed-loop"],
+            "identify": ["--data", "rig.csv", "--estimate", "plant.F_C"]}
 SPEC = ('runs = 4\nseed = 2\n[plant.F_C]\ndistribution = "uniform"\nrelative = true\nlow = 0.9\n'
         'high = 1.1\n')
 
