@@ -66,7 +66,8 @@ from .identify import estimation_keys, predicted_errors
 
 __all__ = ["CREST_FACTOR_BOUND", "MODES", "Multisine", "Excitation", "default_band",
            "schroeder_multisine", "open_loop_response", "design_excitation", "check_keys",
-           "predicted_standard_errors", "excitation_plot", "write_excitation", "run_excite"]
+           "predicted_standard_errors", "excitation_plot", "write_excitation", "run_excite",
+           "errors_summary"]
 
 #: Largest crest factor (peak / RMS on the sample grid) of a Schroeder-phased multisine of equal
 #: lines: Schroeder's phases keep it near that of one sine (sqrt 2 = 1.41), random phases give 3-4.
@@ -683,7 +684,8 @@ def excitation_plot(excitation: Excitation):
 
 
 def write_excitation(excitation: Excitation, out_dir: str | Path, *, params: ParameterSet,
-                     keys: Sequence[str] | None = None) -> list[Path]:
+                     keys: Sequence[str] | None = None,
+                     errors: dict[str, float] | None = None) -> list[Path]:
     """Write the signal file (``voltage.csv``, columns ``t,u`` in s and V, or ``reference.csv``,
     ``t,theta_d`` in s and rad), ``excite.png`` and ``excite.json`` (the settings, the checks and
     the predicted standard errors of ``keys``, :func:`predicted_standard_errors`) into
@@ -703,7 +705,8 @@ def write_excitation(excitation: Excitation, out_dir: str | Path, *, params: Par
     import matplotlib.pyplot as plt
 
     plt.close(fig)
-    errors = predicted_standard_errors(params, exc, keys=keys)
+    if errors is None:
+        errors = predicted_standard_errors(params, exc, keys=keys)
     note = (None if errors is not None else "closed loop: the prediction is of the open-loop "
             "experiment")
     use = (f"open loop: flexdesign run --voltage {csv.name}" if exc.mode == "open-loop" else
@@ -723,8 +726,30 @@ def run_excite(params: ParameterSet, out_dir: str | Path, *, keys: Sequence[str]
                flags: bool = False) -> tuple[Excitation, list[Path]]:
     """``flexdesign excite``: the keys checked (:func:`check_keys`), the experiment designed
     (:func:`design_excitation`, same settings) and written (:func:`write_excitation`); returns
-    the experiment and the paths written.  Nothing is written when a setting is refused."""
+    the experiment, the predicted standard errors (None closed loop) and the paths written.
+    Nothing is written when a setting is refused."""
     keys = check_keys(params, keys, flags=flags)
     excitation = design_excitation(params, duration=duration, band=band, amplitude=amplitude,
                                    angle_range=angle_range, mode=mode, seed=seed, flags=flags)
-    return excitation, write_excitation(excitation, out_dir, params=params, keys=keys)
+    errors = predicted_standard_errors(params, excitation, keys=keys)
+    return excitation, errors, write_excitation(excitation, out_dir, params=params, keys=keys,
+                                                errors=errors)
+
+
+def errors_summary(errors: dict[str, float] | None, params: ParameterSet) -> str:
+    """Lines for the terminal: each key's predicted standard error, absolute and relative to its
+    configured value (the closed loop: why there is none)."""
+    if errors is None:
+        return "  predicted standard errors: none (closed loop: the prediction is the open loop's)"
+    values = dict(zip((k.key for k in estimation_keys(params, list(errors))),
+                      (k.start for k in estimation_keys(params, list(errors))), strict=True))
+    width = max(map(len, errors))
+    lines = ["  predicted standard errors (Fisher information at the configured values, white "
+             "sensor noise: a lower bound, the fit's robust errors are larger where the encoder's "
+             "quantisation error lasts):"]
+    for key, se in errors.items():
+        rel = se / abs(values[key]) if values[key] else math.inf
+        lines.append(f"    {key:<{width}}  +- {se:.3g}  ({100 * rel:.2g} % of {values[key]:.4g})"
+                     + ("  NOT IDENTIFIABLE by this experiment"
+                        if rel > D.IDENTIFY_MAX_RELATIVE_ERROR else ""))
+    return "\n".join(lines)

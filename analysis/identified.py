@@ -77,12 +77,11 @@ class IdentifyReport:
         """Lines for the terminal: each estimate with its error, the fit, whiteness, warnings."""
         d = self.data
         lines = [f"identified {len(d['keys'])} key(s) from {d['samples']} samples of "
-                 f"{len(d['logs'])} log(s) in {d['wall_time_s']:.1f} s ({d['solver']['iterations']} "
-                 f"iterations, {d['solver']['status']}):"]
+                 f"{len(d['logs'])} log(s) in {d['wall_time_s']:.1f} s ({d['solver']['status']}):"]
         width = max(len(k) for k in d["keys"])
         for k, e in d["keys"].items():
             rel = e["relative_error"]
-            rel_txt = f"{rel:.2%}" if math.isfinite(rel) else "inf"
+            rel_txt = f"{100 * rel:.2g} %" if math.isfinite(rel) else "inf"
             lines.append(f"  {k:<{width}}  {e['estimate']:.6g} +- {e['standard_error']:.3g} "
                          f"{e['unit']}  ({rel_txt}; start {e['start']:.6g})"
                          + ("  UNIDENTIFIABLE" if k in d["unidentifiable"] else ""))
@@ -107,6 +106,12 @@ class IdentifyReport:
                                            "above are too small"))
         for k, why in d["unidentifiable"].items():
             lines.append(f"  {k}: unidentifiable from these data: {why}")
+        if not d["solver"]["stationary"]:
+            lines.append("  WARNING: the fit stopped at a kink of the cost (stick-slip switches "
+                         "the friction there), not at a stationary point: the estimates may lie "
+                         "further from the optimum than their errors say; a log with less "
+                         "sticking (larger reversals, flexdesign excite --amplitude) or more "
+                         "--starts helps")
         return "\n".join(lines)
 
 
@@ -166,6 +171,7 @@ def identify_report(params: ParameterSet, ident: Identification, records: list[R
         "samples": ident.samples,
         "wall_time_s": ident.wall_time_s,
         "solver": {"status": ident.status, "iterations": ident.iterations, "starts": ident.starts,
+                   "stationary": ident.stationary,
                    "method": "multiple shooting, IPOPT with a Gauss-Newton Hessian "
                              "(flexdesign.analysis.identify)"},
         "logs": logs,

@@ -339,12 +339,16 @@ class Identification:
     initial_states : tuple of ndarray
         Estimated plant state at the start of each log.
     status : str
-        The solver's return status.
+        What each phase ended with.
     noise : ndarray
         The weights' standard deviations (angle, gauge).
     standard_error_white : ndarray
         The standard errors if the residuals were white: s (J^T J)^-1/2 (``standard_error`` is
         the cluster-robust one, module docstring).
+    stationary : bool
+        False when the single-shooting phase ended settled but not at a stationary point (a
+        kink of the cost where the stick band switches): the estimate may then lie further from
+        the optimum than its standard errors say.
     """
 
     keys: tuple[EstimatedKey, ...]
@@ -364,6 +368,7 @@ class Identification:
     status: str
     noise: np.ndarray
     standard_error_white: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    stationary: bool = True
 
     def values(self) -> dict[str, float]:
         """Estimates by key."""
@@ -667,6 +672,11 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
         for m in problem.node_counts:
             init.append(w[off:off + loop.n_plant] * state_scale)
             off += m * loop.n_plant
+        # each log from its first node, or at rest at its first angle (where a rig's log
+        # starts): whichever the multiple-shooting estimate fits better
+        init = [min((x_node, x_rest), key=lambda x0, r=rec: _cost(loop, symbols, r, theta_ms, x0,
+                                                                  p, sigma))
+                for rec, x_node, x_rest in zip(records, init, x0s, strict=True)]
         refined = _refine(loop, symbols, est, records, theta_ms, init, p, sigma, state_scale)
         if refined is None:
             statuses[-1] += "; the single-shooting refinement did not converge"
@@ -678,7 +688,7 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
                                    f"{len(candidates)} start(s) ({'; '.join(statuses)}); nothing "
                                    "was written.  Try more --starts, a start config nearer the "
                                    "arm, or a longer log")
-    cost, theta, init, jac_all, r_all, n_refine, stats, start_cost = best
+    cost, theta, init, jac_all, r_all, n_refine, stationary, stats, start_cost = best
     variance = float(r_all @ r_all) / max(r_all.size - len(est), 1)
     se, corr, sv = _covariance(est, jac_all, len(est), residual=r_all,
                                cluster_rows=2 * max(1, int(round(IDENTIFY_CLUSTER_S
@@ -690,7 +700,20 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
         variance_factor=variance, samples=sum(len(r) for r in records),
         iterations=int(stats["iter_count"]) + n_refine, starts=len(candidates),
         wall_time_s=time.perf_counter() - begin, initial_states=tuple(init),
-        status=str(stats["return_status"]), noise=sigma, standard_error_white=se_white)
+        status=(f"multiple shooting: {stats['return_status']} after {stats['iter_count']} "
+                f"iterations; single shooting: "
+                + ("converged" if stationary else "settled at a kink of the cost, not at a "
+                   "stationary point") + f" after {n_refine} evaluations"),
+        noise=sigma, standard_error_white=se_white, stationary=stationary)
+
+
+def _cost(loop: SampledLoop, symbols: tuple[str, ...], rec: RigLog, theta: np.ndarray,
+          x0: np.ndarray, p: np.ndarray, sigma: np.ndarray) -> float:
+    """The weighted cost 1/2 sum r^2 of one log by single shooting from ``x0``."""
+    f = _sample_function(loop, symbols)
+    _, ys = _accumulated(f, len(rec), ("sample", loop.key, symbols))(x0, rec.u[None, :], theta, p)
+    r = (np.asarray(ys) - np.vstack([rec.theta, rec.gauge])) / sigma[:, None]
+    return 0.5 * float(np.sum(r * r))
 
 
 #: Evaluations over which the refinement's cost must have settled when it runs out of them.
@@ -760,7 +783,7 @@ def _refine(loop: SampledLoop, symbols: tuple[str, ...], keys: Sequence[Estimate
         return None
     th, x0 = split(sol.x)
     r, jac = evaluate(sol.x)
-    return 0.5 * float(r @ r), th, x0, jac, r, int(sol.nfev)
+    return 0.5 * float(r @ r), th, x0, jac, r, int(sol.nfev), sol.status > 0
 
 
 def predicted_errors(params: ParameterSet, *, t: np.ndarray, u: np.ndarray,

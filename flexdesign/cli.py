@@ -288,12 +288,14 @@ def _validate_fmu(args: argparse.Namespace) -> int:
 
 
 def _excite(args: argparse.Namespace) -> int:
-    from flexdesign.analysis.excite import run_excite
+    from flexdesign.analysis.excite import errors_summary, run_excite
+    params = load_params(args.config)
     out = _out(args)
-    excitation, paths = run_excite(load_params(args.config), out, flags=True, **_given(
+    excitation, errors, paths = run_excite(params, out, flags=True, **_given(
         args, keys="keys", duration="duration", band="band", amplitude="amplitude",
         angle_range="angle_range", mode="mode", seed="seed"))
     print(excitation.summary())
+    print(errors_summary(errors, params))
     _wrote(paths)
     return EXIT_OK
 

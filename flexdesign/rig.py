@@ -229,7 +229,7 @@ def read_log(path: str | Path, params: ParameterSet, spec: LogSpec | None = None
                              f"{MAX_STRAIN:.0%} at its surface (|w''| <= {limit:.3g} 1/m): A/D "
                              "counts read as curvature? set gauge_unit = \"counts\" and "
                              "gauge_scale in the [log] table")
-    return RigLog(t, cols[spec.voltage], theta, gauge, Path(path).name, spec.voltage_is)
+    return RigLog(t, cols[spec.voltage], theta, gauge, str(path), spec.voltage_is)
 
 
 def write_log(path: str | Path, *, t: np.ndarray, u: np.ndarray, theta: np.ndarray,

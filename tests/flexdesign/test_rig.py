@@ -30,7 +30,7 @@ def test_what_write_log_writes_reads_back_exactly_with_its_spec(tmp_path):
     log = read_log(paths[0], PARAMS)
     for got, want in ((log.t, t), (log.u, u), (log.theta, theta), (log.gauge, gauge)):
         np.testing.assert_array_equal(got, want)  # 17 significant digits: exact round trip
-    assert log.name == "rig.csv" and log.voltage_is == "commanded" and len(log) == t.size
+    assert log.name == str(paths[0]) and log.voltage_is == "commanded" and len(log) == t.size
 
 
 def test_counts_ms_and_offsets_are_converted_by_the_spec(tmp_path):
