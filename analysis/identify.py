@@ -783,7 +783,9 @@ def _refine(loop: SampledLoop, symbols: tuple[str, ...], keys: Sequence[Estimate
         return None
     th, x0 = split(sol.x)
     r, jac = evaluate(sol.x)
-    return 0.5 * float(r @ r), th, x0, jac, r, int(sol.nfev), sol.status > 0
+    # gtol or ftol (with the local model agreeing): stationary; xtol or out of evaluations: the
+    # trust region shrank onto a kink
+    return 0.5 * float(r @ r), th, x0, jac, r, int(sol.nfev), sol.status in (1, 2)
 
 
 def predicted_errors(params: ParameterSet, *, t: np.ndarray, u: np.ndarray,
