@@ -665,17 +665,19 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
         w = np.asarray(sol["x"]).ravel()
         defect = float(np.max(np.abs(np.asarray(sol["g"])), initial=0.0))
         statuses.append(f"{stats['return_status']}, largest defect {defect:.2g}")
-        if not np.all(np.isfinite(w)) or defect > IDENTIFY_MAX_DEFECT:
+        if not np.all(np.isfinite(w)):
             continue
-        theta_ms = w[:len(est)] * scale
+        # the keys where multiple shooting left them (inside their bounds), even with the
+        # intervals not yet joined (a model that misses part of the arm joins them last)
+        theta_ms = np.clip(w[:len(est)] * scale, [k.lower for k in est], [k.upper for k in est])
         init, off = [], len(est)
         for m in problem.node_counts:
             init.append(w[off:off + loop.n_plant] * state_scale)
             off += m * loop.n_plant
-        # each log from its first node, or at rest at its first angle (where a rig's log
-        # starts): whichever the multiple-shooting estimate fits better
-        init = [min((x_node, x_rest), key=lambda x0, r=rec: _cost(loop, symbols, r, theta_ms, x0,
-                                                                  p, sigma))
+        # each log from its first node (when the intervals are nearly joined), or at rest at its
+        # first angle (where a rig's log starts): whichever fits the estimate better
+        init = [min((x_node, x_rest) if defect <= IDENTIFY_MAX_DEFECT else (x_rest,),
+                    key=lambda x0, r=rec: _cost(loop, symbols, r, theta_ms, x0, p, sigma))
                 for rec, x_node, x_rest in zip(records, init, x0s, strict=True)]
         refined = _refine(loop, symbols, est, records, theta_ms, init, p, sigma, state_scale)
         if refined is None:

@@ -88,7 +88,8 @@ IDENTIFY_REGULARISATION = 1e-6
 #: the estimate near the optimum, the single-shooting phase finishes it.
 IDENTIFY_MAX_ITERATIONS = 25
 #: Largest continuity defect (in units of each state's scale) the multiple-shooting phase may
-#: leave for its solution to start the single-shooting phase from.
+#: leave for its first node to be a start of a log's initial state in the single-shooting phase
+#: (beyond it, the log starts at rest at its first angle).
 IDENTIFY_MAX_DEFECT = 0.05
 #: Evaluations of the single-shooting phase (each one pass of the model and its sensitivities).
 IDENTIFY_MAX_REFINEMENTS = 80
