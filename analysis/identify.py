@@ -293,6 +293,16 @@ def _accumulated(f: ca.Function, n: int, key: tuple) -> ca.Function:
     return _ACCUMULATED.get((*key, n), lambda: f.mapaccum(f"{f.name()}_acc{n}", n))
 
 
+def _readings_pass(g: ca.Function, n: int, key: tuple) -> ca.Function:
+    """``(xS0, U, theta, p) -> [y; dy] (each sample)``: ``g`` over ``n`` samples, its readings
+    only (the accumulated states and sensitivities stay inside: 144 numbers a sample)."""
+    def build() -> ca.Function:
+        acc = _accumulated(g, n, key)
+        args = [ca.MX.sym(acc.name_in(i), acc.sparsity_in(i)) for i in range(acc.n_in())]
+        return ca.Function(f"{g.name()}_readings{n}", args, [acc(*args)[1]])
+    return _ACCUMULATED.get(("readings", *key, n), build)
+
+
 def _trajectory_function(f: ca.Function, n: int) -> ca.Function:
     """``(x0, U (1 x n), theta, p) -> (x_n, Y (2 x n))``: ``n`` samples of ``f``."""
     acc = f.mapaccum(f"{f.name()}_acc{n}", n)
@@ -476,7 +486,7 @@ def _build_problem(loop: SampledLoop, f: ca.Function, keys: Sequence[EstimatedKe
              "nlp_scaling_method": "none", "mu_strategy": "adaptive",
              "acceptable_tol": 1e10, "acceptable_dual_inf_tol": 1e10,
              "acceptable_compl_inf_tol": 1e10, "acceptable_obj_change_tol": 1e-4,
-             "acceptable_constr_viol_tol": IDENTIFY_MAX_DEFECT / 5, "acceptable_iter": 2}
+             "acceptable_constr_viol_tol": IDENTIFY_MAX_DEFECT, "acceptable_iter": 2}
     opts = {"hess_lag": hess_lag, "print_time": False, "ipopt": ipopt}
     solver = ca.nlpsol("identify", "ipopt", {"x": w, "f": 0.5 * ca.sumsqr(r) / n_r, "g": g}, opts)
     lbx = np.full(w.numel(), -np.inf)
@@ -506,8 +516,8 @@ def _sensitivity(loop: SampledLoop, symbols: tuple[str, ...], rec: RigLog, x0: n
     g = _sensitivity_function(loop, symbols)
     nx, nt, n = loop.n_plant, len(symbols), len(rec)
     start = np.concatenate([x0, np.hstack([np.zeros((nx, nt)), np.eye(nx)]).T.ravel()])
-    _, out = _accumulated(g, n, ("sensitivity", loop.key, symbols))(start, rec.u[None, :], th, p)
-    out = np.asarray(out)
+    out = np.asarray(_readings_pass(g, n, ("sensitivity", loop.key, symbols))(
+        start, rec.u[None, :], th, p))
     ys = out[:2]
     dy = out[2:].reshape(nt + nx, 2, n)   # vec of the 2 x (nt + nx) matrix, column-major
     return ys, dy.transpose(2, 1, 0).reshape(2 * n, nt + nx)
