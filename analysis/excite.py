@@ -62,7 +62,7 @@ from flexdesign.frequencies import natural_frequencies
 from flexdesign.params import ParameterSet
 from flexdesign.schema import EXCITATION_MODE, check
 
-from .identify import estimation_keys, predicted_errors
+from .identify_model import estimation_keys, predicted_errors
 
 __all__ = ["CREST_FACTOR_BOUND", "MODES", "Multisine", "Excitation", "default_band",
            "schroeder_multisine", "open_loop_response", "design_excitation", "check_keys",

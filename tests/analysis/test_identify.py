@@ -137,7 +137,7 @@ def test_six_keys_lie_within_three_standard_errors_of_the_truth_and_the_outputs_
     # the modes read from the data sit at the identified model's (first mode while sliding)
     data, model = report["modes"]["data"], report["modes"]["identified"]
     assert data and abs(data[0]["frequency_hz"] - model[0]["frequency_hz"]) < 0.1 * model[0]["frequency_hz"]
-    assert "plant.F_C" in printed and "validation on val.csv" in printed
+    assert "plant.F_C" in printed and f"validation on {paths['val']}" in printed
 
 
 @pytest.mark.slow
@@ -168,12 +168,14 @@ def test_a_key_the_signal_does_not_excite_is_named_unidentifiable():
 
 @pytest.mark.slow
 def test_a_fit_that_fails_exits_1_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    """A fit whose phases run out of iterations before it settles is a failed fit."""
+    from flexdesign.analysis import identify as module
+    monkeypatch.setattr(module, "IDENTIFY_MAX_REFINEMENTS", 3)  # fewer than it needs to settle
     t, u = excitation(2.0, seed=7)
     log = rig_log(TRUTH, t, u, seed=7)
     with pytest.raises(IdentificationFailed, match="did not converge from any of 1 start"):
         identify(START, [log], SIX, max_iterations=2)
     path = write_log(tmp_path / "rig.csv", t=t, u=u, theta=log.theta, gauge=log.gauge)[0]
-    from flexdesign.analysis import identify as module
     monkeypatch.setitem(module.identify.__kwdefaults__, "max_iterations", 2)
     out = tmp_path / "id"
     config = tmp_path / "start.toml"
