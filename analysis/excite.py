@@ -49,20 +49,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 from flexdesign import defaults as D
-from flexdesign.cache import LruCache
-from flexdesign.closedloop import SampledLoop, sampled_loop
-from flexdesign.compile import compile_function
+from flexdesign.closedloop import sampled_loop
 from flexdesign.errors import ParameterError
 from flexdesign.files import atomic_path, write_json
 from flexdesign.frequencies import natural_frequencies
 from flexdesign.params import ParameterSet
 from flexdesign.schema import EXCITATION_MODE, check
 
-from .identify_model import estimation_keys, predicted_errors
+from .identify_model import accumulated, estimation_keys, predicted_errors, sample_function
 
 __all__ = ["CREST_FACTOR_BOUND", "MODES", "Multisine", "Excitation", "default_band",
            "schroeder_multisine", "open_loop_response", "design_excitation", "check_keys",
@@ -86,9 +83,6 @@ _SWING = 0.6
 _CLOSED_LOOP_FILL = 0.8
 #: Time over which the closed-loop reference fades in from the start angle, s.
 _FADE_IN_S = 1.0
-_CHUNKS: LruCache[ca.Function] = LruCache(
-    "excite.open_loop_chunks", maxsize=16,
-    holds="the compiled open-loop plant over a chunk of samples by (loop structure_key, chunk)")
 
 
 @dataclass(frozen=True)
@@ -301,53 +295,37 @@ def schroeder_multisine(*, band: tuple[float, float], period_samples: int, sampl
 
 # -- the open-loop simulation ------------------------------------------------------------------------
 
-def _chunk_function(loop: SampledLoop) -> ca.Function:
-    """``(Xp, u_row) -> (Xp_last, [theta; theta_dot] per sample, plant state after each
-    sample)``: ``_CHUNK`` samples of the open loop, the plant's ``loop.substeps`` RK4 sub-steps
-    per sample with the voltage held, the parameters riding in the accumulated state (as in
-    :mod:`flexdesign.simulate`)."""
-    def build() -> ca.Function:
-        parts = loop.parts
-        xp = ca.SX.sym("xp", loop.n_plant)
-        p = ca.SX.sym("p", len(loop.parameters))
-        u = ca.SX.sym("u")
-        y = parts.measure(xp, p)
-        x = xp
-        for _ in range(loop.substeps):
-            x = parts.substep(x, u, 0.0, p, loop.period / loop.substeps)
-        carry = ca.Function("carry", [ca.vertcat(xp, p), u], [ca.vertcat(x, p), y[:2]])
-        acc = carry.mapaccum("acc", _CHUNK)
-        x0 = ca.MX.sym("Xp", acc.size1_in(0))
-        u_row = ca.MX.sym("u", 1, _CHUNK)
-        xs, ys = acc(x0, u_row)
-        fun = ca.Function(f"open_loop{_CHUNK}", [x0, u_row], [xs[:, -1], ys, xs[:loop.n_plant, :]])
-        return compile_function(fun, what=f"the open-loop plant, N = {loop.plant.n_modes}")
-    return _CHUNKS.get((loop.key, _CHUNK), build)
-
-
 class _OpenLoop:
-    """The configured arm driven open loop, segment by segment (the state carried between)."""
+    """The configured arm driven open loop, segment by segment (the state carried between): the
+    identification's model of one sample (:func:`flexdesign.analysis.identify_model.sample_function`:
+    the loop's plant, its drive, friction and modes, the same RK4 sub-steps, the voltage held)
+    accumulated over chunks of ``_CHUNK`` samples, so no Python runs per sample."""
 
     def __init__(self, params: ParameterSet) -> None:
         self.loop = sampled_loop(params, ideal=True)
-        self.fun = _chunk_function(self.loop)
+        f = sample_function(self.loop, ())
+        self.fun = accumulated(f, _CHUNK, ("sample", self.loop.key, ()))
         self.x0 = self.loop.x0[:self.loop.n_plant]
+        self.p = self.loop.p0
 
     def run(self, u: np.ndarray, x0: np.ndarray | None = None):
         """(theta, theta_dot, state after the last sample) for the voltages ``u``."""
-        loop, n = self.loop, u.size
+        n, rate_row = u.size, self.loop.plant.n_modes + 1   # x = [theta, q, theta_dot, ...]
         padded = np.zeros(-(-n // _CHUNK) * _CHUNK)
         padded[:n] = u
-        state = np.concatenate([self.x0 if x0 is None else x0, loop.p0])
-        out = np.empty((2, padded.size))
-        states = None
+        state = np.asarray(self.x0 if x0 is None else x0, dtype=float)
+        theta, rate = np.empty(padded.size), np.empty(padded.size)
+        last = state
         for j in range(padded.size // _CHUNK):
             sl = slice(j * _CHUNK, (j + 1) * _CHUNK)
-            state_next, y, states = self.fun(state, padded[sl][None, :])
-            state = np.asarray(state_next).ravel()
-            out[:, sl] = np.asarray(y)
-        last = np.asarray(states)[:, (n - 1) % _CHUNK]
-        return out[0, :n], out[1, :n], last
+            xs, ys = self.fun(state, padded[sl][None, :], np.zeros(0), self.p)
+            xs = np.asarray(xs)          # the state after each sample
+            theta[sl] = np.asarray(ys)[0]
+            rate[sl] = np.concatenate([[state[rate_row]], xs[rate_row, :-1]])  # before each
+            if sl.start <= n - 1 < sl.stop:
+                last = xs[:, (n - 1) % _CHUNK]
+            state = xs[:, -1]
+        return theta[:n], rate[:n], last
 
 
 def open_loop_response(params: ParameterSet, *, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
