@@ -98,6 +98,7 @@ from .identify_model import (
     sample_function,
     simulate_record,
     start_values,
+    synthetic_log,
     trajectory_function,
     unidentifiable_keys,
 )
@@ -113,6 +114,7 @@ __all__ = [
     "predicted_errors",
     "ESTIMABLE_SECTIONS",
     "GAUGE_OFFSET",
+    "synthetic_log",
 ]
 
 # --- the estimate ---------------------------------------------------------------------------

@@ -39,7 +39,7 @@ __all__ = [
     "sample_function", "sensitivity_function", "accumulated", "trajectory_function",
     "start_values", "rest_state", "check_record", "simulate_record", "sensitivities",
     "stack_sensitivities", "covariance", "unidentifiable_keys", "record_cost", "residuals",
-    "predicted_errors",
+    "predicted_errors", "synthetic_log",
 ]
 
 #: Sections whose numeric keys can be estimated: the plant's, the drive's and the friction
@@ -292,6 +292,22 @@ def simulate_record(params: ParameterSet, record: RigLog, *, x0: np.ndarray | No
     sim = accumulated(f, len(record), ("sample", loop.key, tuple(k.symbol for k in keys)))
     _, ys = sim(x0, record.u[None, :], th, loop.parameter_vector(params))
     return np.asarray(ys)
+
+
+def synthetic_log(params: ParameterSet, t: np.ndarray, u: np.ndarray, *, seed: int = 0,
+                  name: str = "synthetic") -> RigLog:
+    """What a rig's sensors would log while the arm ``params`` runs open loop on ``u`` from rest:
+    the model's readings (:func:`simulate_record`) through the configured encoder's quantum and
+    with the configured gauge noise (numpy's generator, seeded).  The rig of the tests and the
+    benchmarks; ``flexdesign run --voltage`` is the same rig with the loop's own noise generator
+    and sensor models."""
+    t, u = np.asarray(t, dtype=float), np.asarray(u, dtype=float)
+    zeros = np.zeros(t.size)
+    y = simulate_record(params, RigLog(t, u, zeros, zeros), x0=np.zeros(
+        sampled_loop(params, ideal=True).n_plant))
+    res = params.sensors.encoder_resolution
+    noise = params.sensors.strain_noise_std * np.random.default_rng(seed).standard_normal(t.size)
+    return RigLog(t, u, res * np.floor(y[0] / res + 0.5), y[1] + noise, name)
 
 
 def sensitivities(loop: SampledLoop, symbols: tuple[str, ...], rec: RigLog, x0: np.ndarray,

@@ -16,7 +16,7 @@ import pytest
 
 from flexdesign.analysis.errors import IdentificationFailed
 from flexdesign.analysis.identified import identify_report
-from flexdesign.analysis.identify import estimation_keys, identify, noise_levels, simulate_record
+from flexdesign.analysis.identify import estimation_keys, identify, noise_levels, synthetic_log
 from flexdesign.cli import main
 from flexdesign.errors import ParameterError
 from flexdesign.params import key_value, load_params, load_preset
@@ -46,12 +46,7 @@ def excitation(duration: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 def rig_log(truth, t, u, seed: int, name: str = "rig") -> RigLog:
     """What the rig's sensors read while ``truth`` runs open loop on ``u``."""
-    y = simulate_record(truth, RigLog(t, u, np.zeros(t.size), np.zeros(t.size)))
-    rng = np.random.default_rng(seed + 1000)
-    res = truth.sensors.encoder_resolution
-    theta = res * np.floor(y[0] / res + 0.5)
-    gauge = y[1] + truth.sensors.strain_noise_std * rng.standard_normal(t.size)
-    return RigLog(t, u, theta, gauge, name)
+    return synthetic_log(truth, t, u, seed=seed + 1000, name=name)
 
 
 # -- the keys and the weights --------------------------------------------------------------------
