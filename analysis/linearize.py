@@ -87,13 +87,14 @@ import numpy as np
 import scipy.linalg
 
 from flexdesign.cache import LruCache, memoize
-from flexdesign.closedloop import controller_system, law_structure, parameter_values, plant_jacobians
+from flexdesign.closedloop import controller_system, parameter_values, plant_jacobians
 from flexdesign.controllers import PointContext, law_config, law_for
 from flexdesign.errors import ParameterError
 from flexdesign.params import ParameterSet
 from flexdesign.plant import build_plant
 from flexdesign.sampling import controller_sample, loop_sample
 from flexdesign.sensors import measure, sensor_parameter_variables, sensor_state_variables
+from flexdesign.structure import law_structure
 from flexdesign.system import SymbolicSystem, override_vector
 from flexdesign.trajectory import reference
 
