@@ -79,3 +79,25 @@ def test_simulation_benchmark_prints_its_figures_from_both_loops(tmp_path):
     assert float(figures["speedup_vs_scipy"]) > 1.0
     assert 0.0 <= float(figures["max_theta_diff_rad"]) < 1e-3
     assert json.loads((tmp_path / "simulation.json").read_text())["figures"]["realtime_factor"]
+
+
+@pytest.mark.slow
+def test_identify_benchmark_prints_speed_growth_and_coverage(tmp_path):
+    """A short run of benchmarks/identify.py (``--quick``: 4 s logs, 2 seeds): the speed figures
+    are numbers with their baseline, the coverage counts every seed, failed or not; its record
+    goes to the folder it is given."""
+    env = os.environ | {"FLEXDESIGN_BENCHMARK_RESULTS": str(tmp_path), "OMP_NUM_THREADS": "1"}
+    done = subprocess.run([sys.executable, str(BENCHMARKS / "identify.py"), "--quick"],
+                          capture_output=True, text=True, timeout=600, env=env)
+    assert done.returncode == 0, done.stderr
+    figures = dict(line.split(": ", 1) for line in done.stdout.splitlines()
+                   if ": " in line and not line.startswith("|"))
+    assert float(figures["identify_warm_s"].split()[0]) > 0
+    assert float(figures["simulate_record_s"].split()[0]) > 0
+    assert float(figures["identify_over_simulation"].split()[0]) > 1
+    assert figures["coverage_seeds"].endswith("no failure") or "IdentificationFailed" in \
+        figures["coverage_seeds"]
+    assert figures["coverage_seeds"].split()[2] == "2"  # "<fitted> of 2 seeds"
+    record = json.loads((tmp_path / "identify.json").read_text())
+    assert 0.0 <= record["figures"]["coverage_plant.F_C"]["value"] <= 1.0
+    assert [t["title"].split(" ")[0] for t in record["tables"]][:2] == ["profile", "growth"]
