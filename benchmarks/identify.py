@@ -41,6 +41,7 @@ import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,6 +49,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _record import Record  # noqa: E402
 
+import flexdesign.analysis.identify as estimator  # noqa: E402
 from flexdesign.analysis.errors import IdentificationFailed  # noqa: E402
 from flexdesign.analysis.identify import Identification, identify, simulate_record  # noqa: E402
 from flexdesign.params import ParameterSet, key_value, load_preset  # noqa: E402
@@ -153,14 +155,48 @@ def speed(rec: Record, duration: float, cache: Path) -> tuple[float, Identificat
     return warm, fit
 
 
+class _TimedSolver:
+    """An NLP solver that keeps the wall time of its calls (its stats are the solver's)."""
+
+    def __init__(self, solver: Any) -> None:
+        self.solver, self.wall_s = solver, 0.0
+
+    def __call__(self, **kwargs: Any) -> Any:
+        begin = time.perf_counter()
+        out = self.solver(**kwargs)
+        self.wall_s += time.perf_counter() - begin
+        return out
+
+    def stats(self) -> dict[str, Any]:
+        return self.solver.stats()
+
+
 def profile(rec: Record, duration: float) -> None:
-    """Where one warm call spends its time: identify's direct callees by cumulative time."""
+    """Where one warm call spends its time: identify's direct callees by cumulative time, and
+    the IPOPT solve's callbacks (its problem's solver timed, the estimator unchanged)."""
     log = rig(duration, seed=0)
     identify(START, [log], list(SIX))  # warm: this length's accumulated functions
+    original = estimator._build_problem
+    problems = []
+
+    built: list[float] = []
+
+    def build(*args: Any, **kwargs: Any) -> Any:
+        begin = time.perf_counter()
+        problem = original(*args, **kwargs)
+        built.append(time.perf_counter() - begin)
+        problem.solver = _TimedSolver(problem.solver)
+        problems.append(problem)
+        return problem
+
+    estimator._build_problem = build
     prof = cProfile.Profile()
-    prof.enable()
-    identify(START, [log], list(SIX))
-    prof.disable()
+    try:
+        prof.enable()
+        fit = identify(START, [log], list(SIX))
+        prof.disable()
+    finally:
+        estimator._build_problem = original
     stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
     top = next(k for k in stats if k[2] == "identify" and k[0].endswith("identify.py"))
     total = stats[top][3]
@@ -171,27 +207,41 @@ def profile(rec: Record, duration: float) -> None:
     for func, (_, _, _, _, callers) in stats.items():
         if top in callers:
             nc, ct = callers[top][1], callers[top][3]
-            rows.append((ct, nc, f"{Path(func[0]).name}:{func[2]}"))
-    for ct, nc, name in sorted(rows, reverse=True)[:8]:
+            mine = Path(func[0]).resolve() == Path(__file__).resolve()  # the wrappers above
+            name = {"build": "_build_problem", "__call__": "the IPOPT solve"}.get(func[2], "")
+            rows.append((ct, nc, name if mine and name else f"{Path(func[0]).name}:{func[2]}"))
+    for ct, nc, name in sorted(rows, reverse=True)[:6]:
         rec.row([name, str(nc), f"{ct:.2f}", f"{ct / total:.0%}"])
-    named = {name.split(":")[1]: ct for ct, _, name in rows}
-    refine = named.get("_refine", 0.0)
-    # the solver is a casadi.Function called from identify (with the start paths and the cost)
-    ipopt = sum(ct for ct, _, name in rows if name.endswith("__call__"))
-    build = named.get("_build_problem", 0.0)
+    named = {name.split(":")[-1]: ct for ct, _, name in rows}
+    refine, build_s = named.get("_refine", 0.0), sum(built)
+    solver = problems[0].solver
+    ipopt = solver.wall_s
+    st = solver.stats()
     rec.figure("profile_ipopt_share", round(ipopt / total, 3),
-               f"{ipopt / total:.0%} multiple shooting (IPOPT solve, casadi calls from identify: "
-               f"{ipopt:.2f} s) + {build / total:.0%} building its NLP ({build:.2f} s)")
+               f"{ipopt / total:.0%} multiple shooting (the IPOPT solve: {ipopt:.2f} s, "
+               f"{st['iter_count']} iterations, {st['return_status']}) + {build_s / total:.0%} "
+               f"building its NLP ({build_s:.2f} s)")
     rec.figure("profile_least_squares_share", round(refine / total, 3),
                f"{refine / total:.0%} single shooting (scipy least_squares with the "
-               f"sensitivities, _refine: {refine:.2f} s)")
+               f"sensitivities, _refine: {refine:.2f} s, "
+               f"{fit.iterations - st['iter_count']} evaluations)")
+    rec.table(["IPOPT callback", "calls", "wall [s]", "share of the solve"],
+              title="the IPOPT solve of the profiled call")
+    spent = 0.0
+    for name in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l"):
+        wall = float(st.get(f"t_wall_{name}", 0.0))
+        spent += wall
+        rec.row([name, str(st.get(f"n_call_{name}", 0)), f"{wall:.2f}", f"{wall / ipopt:.0%}"])
+    rec.row(["IPOPT itself (the KKT systems' factorisations, the line search)", "",
+             f"{ipopt - spent:.2f}", f"{(ipopt - spent) / ipopt:.0%}"])
 
 
 def growth(rec: Record, lengths: Sequence[float], key_counts: Sequence[int],
            keys_duration: float, known: dict[float, tuple[float, Identification]]) -> None:
     """Wall time against the log length (six keys) and the number of keys; ``known``: calls
     already timed by length (the speed figure's warm call), not repeated."""
-    rec.table(["log [s]", "samples", "identify [s]", "iterations", "s per log second"],
+    rec.table(["log [s]", "samples", "identify [s]", "iterations", "s per log second",
+               "s per iteration"],
               title="growth with the log length (6 keys)")
     walls: list[float] = []
     lengths_done: list[float] = []
@@ -199,13 +249,14 @@ def growth(rec: Record, lengths: Sequence[float], key_counts: Sequence[int],
         try:
             wall, fit = known.get(duration) or _timed(START, rig(duration, seed=0), SIX)
         except IdentificationFailed as exc:
-            rec.row([f"{duration:g}", "", f"IdentificationFailed: {exc}", "", ""])
+            rec.row([f"{duration:g}", "", f"IdentificationFailed: {exc}", "", "", ""])
             continue
         lengths_done.append(duration)
         walls.append(wall)
         rec.row([f"{duration:g}", str(fit.samples),
                  f"{wall:.2f}" + (" (the speed figure's warm call)" if duration in known else ""),
-                 str(fit.iterations), f"{wall / duration:.2f}"])
+                 str(fit.iterations), f"{wall / duration:.2f}",
+                 f"{wall / max(fit.iterations, 1):.2f}"])
     if len(lengths_done) > 1:
         a = _exponent(lengths_done, walls)
         rec.figure("length_exponent", round(a, 2),
@@ -213,7 +264,7 @@ def growth(rec: Record, lengths: Sequence[float], key_counts: Sequence[int],
                    f"{', '.join(f'{d:g}' for d in lengths_done)} s)")
     log = rig(keys_duration, seed=0)
     warmup = rig(1.0, seed=0)
-    rec.table(["keys", "names", "identify [s]", "iterations"],
+    rec.table(["keys", "names", "identify [s]", "iterations", "s per iteration"],
               title=f"growth with the number of keys ({keys_duration:g} s log; the keys not "
                     "estimated at their true values)")
     walls, counts_done = [], []
@@ -227,11 +278,12 @@ def growth(rec: Record, lengths: Sequence[float], key_counts: Sequence[int],
         try:
             wall, fit = _timed(start, log, keys)
         except IdentificationFailed as exc:
-            rec.row([str(n), ", ".join(keys), f"IdentificationFailed: {exc}", ""])
+            rec.row([str(n), ", ".join(keys), f"IdentificationFailed: {exc}", "", ""])
             continue
         counts_done.append(n)
         walls.append(wall)
-        rec.row([str(n), ", ".join(keys), f"{wall:.2f}", str(fit.iterations)])
+        rec.row([str(n), ", ".join(keys), f"{wall:.2f}", str(fit.iterations),
+                 f"{wall / max(fit.iterations, 1):.2f}"])
     if len(counts_done) > 1:
         b = _exponent(counts_done, walls)
         rec.figure("keys_exponent", round(b, 2),
