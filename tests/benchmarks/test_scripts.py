@@ -100,4 +100,7 @@ def test_identify_benchmark_prints_speed_growth_and_coverage(tmp_path):
     assert figures["coverage_seeds"].split()[2] == "2"  # "<fitted> of 2 seeds"
     record = json.loads((tmp_path / "identify.json").read_text())
     assert 0.0 <= record["figures"]["coverage_plant.F_C"]["value"] <= 1.0
-    assert [t["title"].split(" ")[0] for t in record["tables"]][:2] == ["profile", "growth"]
+    titles = " / ".join(t["title"] for t in record["tables"])
+    for part in ("profile of one warm identify", "the IPOPT solve", "growth with the log length",
+                 "growth with the number of keys", "coverage of the 95 % intervals"):
+        assert part in titles
