@@ -51,7 +51,12 @@ from _record import Record  # noqa: E402
 
 import flexdesign.analysis.identify as estimator  # noqa: E402
 from flexdesign.analysis.errors import IdentificationFailed  # noqa: E402
-from flexdesign.analysis.identify import Identification, identify, simulate_record  # noqa: E402
+from flexdesign.analysis.identify import (  # noqa: E402
+    Identification,
+    identify,
+    simulate_record,
+    synthetic_log,
+)
 from flexdesign.params import ParameterSet, key_value, load_preset  # noqa: E402
 from flexdesign.rig import RigLog  # noqa: E402
 
@@ -83,12 +88,7 @@ def voltage(duration: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
 def rig(duration: float, seed: int) -> RigLog:
     """The log of the synthetic rig: TRUTH run open loop, read by its sensors."""
     t, u = voltage(duration, seed)
-    zeros = np.zeros(t.size)
-    y = simulate_record(TRUTH, RigLog(t, u, zeros, zeros))
-    res = TRUTH.sensors.encoder_resolution
-    noise = np.random.default_rng(seed + 1000).standard_normal(t.size)
-    return RigLog(t, u, res * np.floor(y[0] / res + 0.5),
-                  y[1] + TRUTH.sensors.strain_noise_std * noise, f"seed{seed}")
+    return synthetic_log(TRUTH, t, u, seed=seed + 1000, name=f"seed{seed}")
 
 
 def _load() -> str:
