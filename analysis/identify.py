@@ -92,7 +92,6 @@ from .identify_model import (
     estimation_keys,
     noise_levels,
     predicted_errors,
-    record_cost,
     residuals,
     rest_state,
     sample_function,
@@ -359,17 +358,21 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
         for m in problem.node_counts:
             init.append(w[off:off + loop.n_plant] * state_scale)
             off += m * loop.n_plant
-        # each log from its first node (when the intervals are nearly joined), or at rest at its
-        # first angle (where a rig's log starts): whichever fits the estimate better
-        init = [min((x_node, x_rest) if defect <= IDENTIFY_MAX_DEFECT else (x_rest,),
-                    key=lambda x0, r=rec: record_cost(loop, symbols, r, theta_ms, x0, p, sigma))
-                for rec, x_node, x_rest in zip(records, init, x0s, strict=True)]
-        refined = _refine(loop, symbols, est, records, theta_ms, init, p, sigma, state_scale)
-        if refined is None:
+        # the logs from their first nodes (when the intervals are nearly joined), and from rest
+        # at their first angles (where a rig's log starts): both refined, the lower cost kept
+        # (stick-slip makes local minima that a start in the initial state alone decides)
+        candidates_x0 = [list(x0s)] + ([init] if defect <= IDENTIFY_MAX_DEFECT else [])
+        refined_any = False
+        for x0_start in candidates_x0:
+            refined = _refine(loop, symbols, est, records, theta_ms, x0_start, p, sigma,
+                              state_scale)
+            if refined is None:
+                continue
+            refined_any = True
+            if best is None or refined[0] < best[0]:
+                best = (*refined, stats, float(problem.cost(w0)))
+        if not refined_any:
             statuses[-1] += "; the single-shooting refinement did not converge"
-            continue
-        if best is None or refined[0] < best[0]:
-            best = (*refined, stats, float(problem.cost(w0)))
     if best is None:
         raise IdentificationFailed(f"identify: the solver did not converge from any of "
                                    f"{len(candidates)} start(s) ({'; '.join(statuses)}); nothing "

@@ -38,7 +38,7 @@ __all__ = [
     "ESTIMABLE_SECTIONS", "GAUGE_OFFSET", "EstimatedKey", "estimation_keys", "noise_levels",
     "sample_function", "sensitivity_function", "accumulated", "trajectory_function",
     "start_values", "rest_state", "check_record", "simulate_record", "sensitivities",
-    "stack_sensitivities", "covariance", "unidentifiable_keys", "record_cost", "residuals",
+    "stack_sensitivities", "covariance", "unidentifiable_keys", "residuals",
     "predicted_errors", "synthetic_log",
 ]
 
@@ -395,15 +395,6 @@ def unidentifiable_keys(keys: Sequence[EstimatedKey], estimate: np.ndarray, se: 
             reason += f" (correlation {partner[0]:.3f} with {partner[1]})"
         out[k.key] = reason
     return out
-
-
-def record_cost(loop: SampledLoop, symbols: tuple[str, ...], rec: RigLog, theta: np.ndarray,
-          x0: np.ndarray, p: np.ndarray, sigma: np.ndarray) -> float:
-    """The weighted cost 1/2 sum r^2 of one log by single shooting from ``x0``."""
-    f = sample_function(loop, symbols)
-    _, ys = accumulated(f, len(rec), ("sample", loop.key, symbols))(x0, rec.u[None, :], theta, p)
-    r = (np.asarray(ys) - np.vstack([rec.theta, rec.gauge])) / sigma[:, None]
-    return 0.5 * float(np.sum(r * r))
 
 
 def residuals(loop: SampledLoop, symbols: tuple[str, ...], records: Sequence[RigLog],
