@@ -95,7 +95,11 @@ many further draws of the same uncertainty (runs ``runs`` .. ``runs + validation
 never seen by the search), and the tuned set is the finalist with the fewest validation failures
 (the check fails or the simulation diverges, as ``flexdesign robustness`` counts them), then the
 lowest objective.  The search optimises over a few plants; this guards the choice against a
-plant the draws missed.
+plant the draws missed.  A feasible start is a candidate (index 0): never worse than the start,
+the finalists are those no worse than it, the start among them, and the start is the tuned set when
+nothing beats it (``tuned.toml`` then holds its values and says "no improvement over the start"
+with the numbers; ``tune_report.json``: ``kept_start``).  Nothing is tuned only when nothing is
+feasible, the start included.
 
 Determinism and resume: the search's random numbers come from its own generator seeded by ``seed``
 (never numpy's global one), every row of the batch engine depends only on its inputs (not on the
@@ -113,6 +117,7 @@ uninterrupted one.
 from __future__ import annotations
 
 import math
+import os
 import time
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -124,7 +129,7 @@ from typing import Any
 import numpy as np
 
 from flexdesign.batch import BatchOptions, run_batch
-from flexdesign.configtext import config_overrides, toml_text
+from flexdesign.configtext import config_overrides, portable_overrides, relative_law, toml_text
 from flexdesign.controllers import get_law, law_for
 from flexdesign.defaults import DELAY_SAMPLES, DURATION_S, MAX_CHECK_MODES, TUNE_MIN_POPULATION
 from flexdesign.design import design_summary
@@ -959,8 +964,9 @@ class TuneResult:
         The start's evaluation (per scenario: metrics, check figures, violation, objective).
     best : dict or None
         The tuned candidate (module docstring, Selection: the lowest objective, or with
-        validation the finalist with the fewest validation failures), or None when none was
-        feasible.
+        validation the finalist with the fewest validation failures; a feasible start is one,
+        and the result when nothing beats it), or None when none was feasible, the start
+        included.
     history : list of dict
         Every candidate evaluated, without per-run records.
     report : dict
@@ -978,6 +984,28 @@ class TuneResult:
     paths: tuple[Path, ...] = ()
 
     @property
+    def kept_start(self) -> bool:
+        """Whether the tuned set is the start itself (nothing feasible beat it)."""
+        return self.best is not None and self.best["index"] == self.start["index"]
+
+    def start_note(self) -> str:
+        """``no improvement over the start: ...`` with the numbers when the start is kept, else
+        ``""``."""
+        if not self.kept_start:
+            return ""
+        start = self.start["objective"]
+        searched = self.report["search_best_objective"]
+        n = self.report["evaluations"]["gain_sets"]
+        if searched is None:
+            why = f"none of the {n} gain sets searched was feasible"
+        elif searched >= start:
+            why = f"the best feasible of the {n} gain sets searched has {_fmt(searched)}"
+        else:
+            why = (f"the feasible sets with less ({_fmt(searched)} the least of {n} searched) "
+                   "failed more validation draws")
+        return f"no improvement over the start: objective {_fmt(start)} (start); {why}"
+
+    @property
     def tuned(self) -> ParameterSet | None:
         """The tuned parameter set (None when no candidate was feasible)."""
         if self.best is None:
@@ -989,13 +1017,15 @@ class TuneResult:
         metrics, smallest margins, N used, verdict); evaluations, stop reason, wall time."""
         lines = []
         if self.best is not None:
-            lines.append("tuned gains: " + ", ".join(
+            lines.append(("tuned gains (the start's): " if self.kept_start else "tuned gains: ")
+                         + ", ".join(
                 f"{k.removeprefix('controller.')} = {v}" for k, v in self.best["values"].items()))
         head = ("scenario", "set", "J", "dwell max", "move max", "u>50Hz", "GM min", "PM min", "N",
                 "verdict")
         rows = [head]
         names = self.spec.scenario_names()
-        for label, cand in (("start", self.start), ("tuned", self.best)):
+        for label, cand in (("start", self.start),
+                            ("tuned", None if self.kept_start else self.best)):
             for rec in [] if cand is None else cand["records"]:
                 m, loops = rec["metrics"], rec["check"]["loops"].values()
                 gm = min((abs(lp["gm_db"]) for lp in loops if lp["gm_db"] is not None), default=None)
@@ -1014,9 +1044,12 @@ class TuneResult:
         lines.append(f"{r['evaluations']['gain_sets']} gain sets ({r['evaluations']['runs']} runs), "
                      f"{r['method']['generations']} generations, stop: {r['method']['stop']}; "
                      f"{r['wall_time_s']:.1f} s")
+        if self.kept_start:
+            lines.append(self.start_note())
         if self.best is None:
             lines.append("FAILED: no candidate met every constraint on every scenario within the "
-                         "budget (the least violation is in tune_report.json)")
+                         "budget, the start included (the least violation is in "
+                         "tune_report.json)")
         return "\n".join(lines)
 
 
@@ -1135,13 +1168,14 @@ def run_tune(base: ParameterSet, spec: TuneSpec, *, backend: Any = None,
             bar.update(len(evaluated), note=f"feasible {sum(c['feasible'] for c in evaluated)}/"
                        f"{len(evaluated)}, best " + ("-" if best is None
                                                      else f"{best['objective']:.4g}"))
-    state["validation"] = _validate(base, spec, state["top"], backend)
+    finalists = _finalists(state, spec)
+    state["validation"] = _validate(base, spec, finalists, backend)
     state["runs"] += len(state["validation"]) * spec.validation
     if folder is not None:
         folder.write_json(_STATE, state, indent=None)
     stop_reason = "budget" if not stop else "cma-es: " + ", ".join(f"{k}={v}" for k, v in stop.items())
-    result = _result(base, spec, state, stop_reason, elapsed0 + time.perf_counter() - started,
-                     backend, inputs or {})
+    result = _result(base, spec, state, finalists, stop_reason,
+                     elapsed0 + time.perf_counter() - started, backend, inputs or {})
     if folder is not None:
         result = replace(result, paths=tuple(write_tune(result, folder.path)))
     return result
@@ -1167,21 +1201,40 @@ def _validate(base: ParameterSet, spec: TuneSpec, finalists: list[dict[str, Any]
     return out
 
 
-def _chosen(state: Mapping[str, Any]) -> dict[str, Any] | None:
+def _start_feasible(start: Mapping[str, Any] | None) -> bool:
+    return start is not None and start["feasible"] and start["objective"] is not None
+
+
+def _finalists(state: Mapping[str, Any], spec: TuneSpec) -> list[dict[str, Any]]:
+    """The candidates the tuned set is chosen from (module docstring, Selection): the best
+    feasible ones by objective, the start among them when it is feasible, none worse than a
+    feasible start; ``finalists`` of them with validation draws, else one."""
+    start = state.get("start")
+    pool = list(state["top"])
+    if _start_feasible(start):
+        pool = [c for c in pool if c["objective"] <= start["objective"]] + [start]
+    pool.sort(key=lambda c: (c["objective"], c["index"]))  # a tie: the start (index 0) first
+    return pool[:max(1, spec.finalists if spec.validation else 1)]
+
+
+def _chosen(finalists: Sequence[Mapping[str, Any]],
+            validation: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
     """The tuned candidate: the finalist with the fewest validation failures, then the lowest
-    objective (without validation: the lowest objective)."""
-    top = state["top"]
-    if not top:
+    objective (without validation: the lowest objective); None without a finalist."""
+    if not finalists:
         return None
-    failures = {v["index"]: v["failures"] for v in state.get("validation", [])}
-    return min(top, key=lambda c: (failures.get(c["index"], 0), c["objective"], c["index"]))
+    failures = {v["index"]: v["failures"] for v in validation}
+    return dict(min(finalists, key=lambda c: (failures.get(c["index"], 0), c["objective"],
+                                              c["index"])))
 
 
-def _result(base: ParameterSet, spec: TuneSpec, state: Mapping[str, Any], stop: str,
-            wall: float, backend: Any, inputs: Mapping[str, Any]) -> TuneResult:
+def _result(base: ParameterSet, spec: TuneSpec, state: Mapping[str, Any],
+            finalists: Sequence[Mapping[str, Any]], stop: str, wall: float, backend: Any,
+            inputs: Mapping[str, Any]) -> TuneResult:
     import cma
 
-    start, best = state["start"], _chosen(state)
+    start, best = state["start"], _chosen(finalists, state.get("validation", []))
+    searched = min((c["objective"] for c in state["history"] if c["feasible"]), default=None)
     scenarios = spec.scenario_overrides()
     names = spec.scenario_names()
     report = {
@@ -1205,8 +1258,11 @@ def _result(base: ParameterSet, spec: TuneSpec, state: Mapping[str, Any], stop: 
         "final": None if best is None else _summary(best),
         "improvement": None if best is None or start["objective"] is None
         else 1 - best["objective"] / start["objective"],
+        "kept_start": best is not None and best["index"] == start["index"],
+        "search_best_objective": searched,
         "validation": {"draws": spec.validation, "finalists": state.get("validation", []),
-                       "rule": "finalists = the best feasible candidates by objective; tuned = "
+                       "rule": "finalists = the best feasible candidates by objective, a "
+                               "feasible start among them and none worse than it; tuned = "
                                "the fewest failures (check failed or diverged) on the validation "
                                "draws, then the lowest objective"},
         "evaluations": {"gain_sets": len(state["history"]), "start": 1,
@@ -1236,23 +1292,45 @@ def tuned_overrides(base: ParameterSet, tuned: ParameterSet) -> dict[str, Any]:
     return config_overrides(tuned)
 
 
-def tuned_config_text(result: TuneResult) -> str:
+def _start_text(result: TuneResult, folder: Path | None) -> str:
+    """Where the start came from: its config file (relative to ``folder``, where tuned.toml is
+    written) or the preset, and its law (a law file relative to ``folder`` too)."""
+    config = result.report["inputs"].get("config")
+    law = result.base.controller.law
+    if folder is not None:
+        law = relative_law(law, folder)
+        if config:
+            config = Path(os.path.relpath(os.path.abspath(config), os.path.abspath(folder))).as_posix()
+    where = f"config {config}" if config else f"the preset {result.base.name}"
+    return f"{where} (law {law!r}; paths relative to this file)" if folder is not None and (
+        config or law != result.base.controller.law) else f"{where} (law {law!r})"
+
+
+def tuned_config_text(result: TuneResult, folder: str | Path | None = None) -> str:
     """``tuned.toml``: a configuration holding only the keys that differ from the preset (the
     changed gains, with their start values as comments, and what the base configuration already
-    changed), loadable by every command."""
+    changed), loadable by every command.
+
+    ``folder``, where it is written: a law file and the start's config are named relative to it
+    (the file runs from any working directory); None: absolute.
+    """
     if result.best is None:
         raise ValueError("no feasible candidate: nothing to write")
+    folder = None if folder is None else Path(folder)
     start = {v.key: v.start for v in result.spec.variables}
     flat = tuned_overrides(result.base, result.tuned)
+    if folder is not None:
+        flat = portable_overrides(flat, folder)
     notes = {k: (f"start {start[k]!r}" if k in start else "from the base configuration")
              for k in flat}
     r = result.report
     head = [f"# Tuned by `flexdesign tune` ({r['method']['name']}, seed {result.spec.seed}, "
             f"{r['evaluations']['gain_sets']} gain sets; spec: {result.spec.source})",
-            f"# from the gains of {result.base.name}.  Worst case over the nominal plant and "
-            f"{len(r['scenarios']) - 1} scenarios:",
+            f"# from the start: {_start_text(result, folder)}.",
+            f"# Worst case over the nominal plant and {len(r['scenarios']) - 1} scenarios:",
             f"# objective {_fmt(result.start['objective'])} -> {_fmt(result.best['objective'])}; "
             "the check passes on all of them." + _validation_note(result),
+            *([f"# {result.start_note()}."] if result.kept_start else []),
             "#   flexdesign check --config tuned.toml",
             f"#   flexdesign {_run_command(result.tuned)} --config tuned.toml", ""]
     return "\n".join(head) + toml_text(nest_overrides(flat), notes).rstrip() + "\n"
@@ -1304,7 +1382,7 @@ def write_tune(result: TuneResult, out_dir: str | Path) -> list[Path]:
     out = folder.path
     paths = []
     if result.best is not None:
-        paths.append(folder.write("tuned.toml", tuned_config_text(result).encode()))
+        paths.append(folder.write("tuned.toml", tuned_config_text(result, out).encode()))
     paths.append(folder.write_json("tune_report.json", result.report, indent=1))
     if result.spec.scenario_table is not None:
         text = ("# The tuning scenarios as an uncertainty spec, for\n#   flexdesign robustness "
@@ -1317,7 +1395,7 @@ def write_tune(result: TuneResult, out_dir: str | Path) -> list[Path]:
         runs = {"start gains": simulate(result.base, duration=result.spec.duration),
                 "tuned gains": simulate(result.tuned, duration=result.spec.duration)}
         paths.append(save_figure(comparison_plot(runs, result.base), out / "tracking.png"))
-    if any(c["feasible"] for c in result.history):
+    if any(c["feasible"] and _tracking(c) is not None for c in result.history):
         paths.append(save_figure(pareto_plot(result), out / "pareto.png"))
     return paths
 

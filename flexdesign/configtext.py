@@ -6,13 +6,16 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from .params import ParameterSet, load_preset
 from .uncertainty import nest_overrides
 
-__all__ = ["config_overrides", "toml_value", "toml_text", "config_text"]
+__all__ = ["config_overrides", "relative_law", "portable_overrides", "toml_value", "toml_text",
+           "config_text"]
 
 
 def config_overrides(changed: ParameterSet) -> dict[str, Any]:
@@ -38,6 +41,27 @@ def config_overrides(changed: ParameterSet) -> dict[str, Any]:
         return out
 
     return ({"controller.law": law} if other_law else {}) | diff(preset, changed.as_dict(), "")
+
+
+def relative_law(law: str, folder: str | Path) -> str:
+    """A law spec as a config in ``folder`` names it: a law file's absolute path
+    (``"/abs/law.py:Class"``, as :func:`flexdesign.controllers.resolve_spec` normalises it) made
+    relative to ``folder`` (the loader reads it relative to the config's folder, so the config runs
+    from any working directory); a built-in law or a module path unchanged."""
+    target, sep, cls = law.rpartition(":")
+    if not sep or not target.endswith(".py") or not os.path.isabs(target):
+        return law
+    rel = os.path.relpath(target, os.path.abspath(folder))
+    return f"{Path(rel).as_posix()}:{cls}"
+
+
+def portable_overrides(flat: Mapping[str, Any], folder: str | Path) -> dict[str, Any]:
+    """``flat`` (:func:`config_overrides`) for a config written in ``folder``: its law file, if
+    any, relative to that folder (:func:`relative_law`)."""
+    out = dict(flat)
+    if isinstance(out.get("controller.law"), str):
+        out["controller.law"] = relative_law(out["controller.law"], folder)
+    return out
 
 
 def toml_value(value: Any) -> str:

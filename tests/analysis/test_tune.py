@@ -155,9 +155,9 @@ def test_the_finalist_with_fewest_validation_failures_is_chosen():
            {"index": 5, "objective": 0.4}]
     validation = [{"index": 3, "failures": 2}, {"index": 9, "failures": 0},
                   {"index": 5, "failures": 0}]
-    assert _chosen({"top": top, "validation": validation})["index"] == 9
-    assert _chosen({"top": top, "validation": []})["index"] == 3
-    assert _chosen({"top": [], "validation": []}) is None
+    assert _chosen(top, validation)["index"] == 9
+    assert _chosen(top, [])["index"] == 3
+    assert _chosen([], []) is None
 
 
 @pytest.mark.slow
