@@ -136,6 +136,7 @@ from flexdesign.design import design_summary
 from flexdesign.errors import CalibrationError, ParameterError
 from flexdesign.metrics import METRICS, tunable_names
 from flexdesign.params import RENAMED_KEYS, ParameterSet, key_info, read_toml
+from flexdesign.progress import note
 from flexdesign.schema import CHECK_CRITERIA, DURATION, FieldInfo, check, did_you_mean
 from flexdesign.study import Progress, StudyFolder, fingerprint
 from flexdesign.uncertainty import UncertaintySpec, nest_overrides, parse_uncertainty
@@ -1139,7 +1140,9 @@ def run_tune(base: ParameterSet, spec: TuneSpec, *, backend: Any = None,
     done = len(state["history"])
     elapsed0 = state["elapsed_s"]
     stop: dict[str, Any] = {}
-    with Progress(spec.budget, unit="gain set", initial=done, enabled=progress) as bar:
+    note(f"tune: start {_start_line(start, len(scenarios))}")
+    with Progress(spec.budget, unit="gain set", initial=done, enabled=progress,
+                  line_every=spec.population) as bar:  # off a terminal: a line per generation
         if folder is not None:
             folder.write_json(_STATE, state, indent=None)
         while done + spec.population <= spec.budget:
@@ -1165,9 +1168,7 @@ def run_tune(base: ParameterSet, spec: TuneSpec, *, backend: Any = None,
             state["elapsed_s"] = elapsed0 + time.perf_counter() - started
             if folder is not None:
                 folder.write_json(_STATE, state, indent=None)
-            bar.update(len(evaluated), note=f"feasible {sum(c['feasible'] for c in evaluated)}/"
-                       f"{len(evaluated)}, best " + ("-" if best is None
-                                                     else f"{best['objective']:.4g}"))
+            bar.update(len(evaluated), note=_generation_note(gen, evaluated, best, start))
     finalists = _finalists(state, spec)
     state["validation"] = _validate(base, spec, finalists, backend)
     state["runs"] += len(state["validation"]) * spec.validation
@@ -1179,6 +1180,27 @@ def run_tune(base: ParameterSet, spec: TuneSpec, *, backend: Any = None,
     if folder is not None:
         result = replace(result, paths=tuple(write_tune(result, folder.path)))
     return result
+
+
+def _start_line(start: Mapping[str, Any], n_scenarios: int) -> str:
+    """The start's evaluation in a line: its objective, or where it fails."""
+    if _start_feasible(start):
+        return (f"feasible ({n_scenarios} of {n_scenarios} runs pass), objective "
+                f"{_fmt(start['objective'])}: a candidate, the result is never worse")
+    failed = sum(r["violation"] > 0 for r in start["records"])
+    run = "the nominal plant" if start["records"][0]["violation"] > 0 else "a scenario"
+    return (f"infeasible (fails on {run}; {failed} of {len(start['records'])} runs fail): not a "
+            "candidate")
+
+
+def _generation_note(generation: int, evaluated: Sequence[Mapping[str, Any]],
+                     best: Mapping[str, Any] | None, start: Mapping[str, Any]) -> str:
+    """What a progress line says after a generation: its feasible share and the best objective
+    so far (the start's when it is feasible and nothing beat it)."""
+    values = [c["objective"] for c in (best, start if _start_feasible(start) else None)
+              if c is not None]
+    return (f"generation {generation}: feasible {sum(c['feasible'] for c in evaluated)}/"
+            f"{len(evaluated)}, best so far {_fmt(min(values, default=None))}")
 
 
 def _validate(base: ParameterSet, spec: TuneSpec, finalists: list[dict[str, Any]],

@@ -4,9 +4,9 @@ The one mechanism of the package (no silent minutes):
 
 - :class:`Progress`: an amount of work (runs, gain sets, checks, the fraction of a run).  On a
   terminal a tqdm bar; elsewhere (a pipe, a CI log) a plain line every :data:`LINE_EVERY` of the
-  work, at most one per :data:`LINE_INTERVAL_S`, and the last one unless all of it took less than
-  that (work done in a blink prints nothing), so that logs show progress without a bar's control
-  characters.
+  work (or of a given amount: ``line_every``, a tuner's generation), at most one per
+  :data:`LINE_INTERVAL_S`, and the last one unless all of it took less than that (work done in a
+  blink prints nothing), so that logs show progress without a bar's control characters.
 - :func:`step`: a named step (a compilation, code generation, a reference run, a validation):
   ``label (detail) ...`` when it starts and ``label: 1.2 s`` when it ends (on a terminal the time
   completes the first line).
@@ -243,15 +243,22 @@ class Progress:
         Force the display on or off (default: a bar on a terminal, lines when reporting is on).
     label : str, optional
         Text before the bar or the line.
+    line_every : float, optional
+        Off a terminal, a line each time this amount of work is done (a tuner's generation of
+        gain sets) instead of each :data:`LINE_EVERY` of the total; still at most one per
+        :data:`LINE_INTERVAL_S`.
     """
 
     def __init__(self, total: float, *, unit: str, initial: float = 0, enabled: bool | None = None,
-                 label: str | None = None) -> None:
+                 label: str | None = None, line_every: float | None = None) -> None:
         self._bar = None
         self._lines = False
         self._asked = bool(enabled)         # lines asked for: even work done in a blink ends with one
         self.total, self.unit, self.label = float(total), unit, label
         self.done, self._note = float(initial), None
+        if line_every is not None and not line_every > 0:
+            raise ValueError(f"line_every: must be > 0, got {line_every!r}")
+        self._step = LINE_EVERY * self.total if line_every is None else float(line_every)
         tty = _isatty()
         if enabled is False:
             return
@@ -269,8 +276,9 @@ class Progress:
             self._shown = self.done
 
     def _next_mark(self, done: float) -> float:
-        """The first multiple of LINE_EVERY of the total above ``done``."""
-        step = LINE_EVERY * self.total
+        """The first multiple of the line step (LINE_EVERY of the total, or ``line_every``) above
+        ``done``."""
+        step = self._step
         if step <= 0:
             return 0.0
         return (int(done / step + 1e-9) + 1) * step

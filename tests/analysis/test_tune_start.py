@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from flexdesign.analysis.tune import _chosen, _finalists, parse_tune_spec
+from flexdesign import progress
+from flexdesign.analysis.tune import _chosen, _finalists, parse_tune_spec, run_tune
 from flexdesign.cli import main
 from flexdesign.configtext import toml_text
 from flexdesign.params import load_params
@@ -117,3 +118,21 @@ def test_tuned_toml_names_its_start_and_runs_from_another_folder(tmp_path, capsy
     tuned = load_params(out / "tuned.toml")
     assert tuned.controller.law == str(EXAMPLES / "controllers" / "pid_notch.py") + ":PidNotch"
     assert main(["check", "--config", str(out / "tuned.toml")]) == 0
+
+
+def test_a_tune_in_a_log_prints_a_line_per_generation(capsys, monkeypatch):
+    """Off a terminal (pytest's stderr), with reporting on as on the command line: the start's
+    verdict, then per generation the elapsed time and the best objective so far."""
+    monkeypatch.setattr(progress, "LINE_INTERVAL_S", 0.0)  # generations of 2 short runs
+    base = load_params(START)
+    spec = parse_tune_spec(TWO_POINTS, base, source="two points")
+    with progress.reporting():
+        result = run_tune(base, spec)
+    lines = capsys.readouterr().err.splitlines()
+    assert "tune: start feasible (1 of 1 runs pass), objective 1: a candidate" in lines[0]
+    gens = [line for line in lines if line.startswith("gain sets: ")]
+    generations = result.report["method"]["generations"]
+    assert generations >= 2 and len(gens) == generations  # cma stops on the flat fitness
+    for g, line in enumerate(gens, start=1):
+        assert f"({2 * g:g}/6 gain sets), " in line and f"generation {g}: feasible " in line
+        assert line.endswith("best so far 1") and " s; generation" in line

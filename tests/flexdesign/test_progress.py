@@ -41,6 +41,21 @@ def test_off_a_terminal_progress_is_a_line_per_quarter_and_quiet_unless_reportin
     assert not any(c in "".join(lines) for c in "\r\x1b|")         # no bar, no control codes
 
 
+def test_line_every_gives_a_line_per_amount_of_work_off_a_terminal(capsys, monkeypatch):
+    """Five generations of 3 gain sets of a budget of 30: a line each (a line per quarter of
+    the budget would give two), and a step of no work is refused."""
+    monkeypatch.setattr(progress, "LINE_INTERVAL_S", 0.0)
+    with progress.reporting(), progress.Progress(30, unit="gain set", line_every=3) as bar:
+        for g in range(1, 6):
+            bar.update(3, note=f"generation {g}")
+    lines = _lines(capsys.readouterr().err)
+    assert [re.match(r"gain sets: \d+ % \((\d+)/30 gain sets\), [\d.]+ s; generation (\d)$",
+                     line).groups() for line in lines] == [
+        (str(3 * g), str(g)) for g in range(1, 6)]
+    with pytest.raises(ValueError, match="line_every: must be > 0, got 0"):
+        progress.Progress(30, unit="gain set", line_every=0)
+
+
 def test_a_quarter_passed_too_soon_is_reported_by_a_later_update_and_the_end_always(capsys,
                                                                                   monkeypatch):
     monkeypatch.setattr(progress, "LINE_INTERVAL_S", 0.2)
