@@ -78,7 +78,7 @@ CONTROLLER = ("flexdesign/controllers/adaptive.py",)
 
 MUTATIONS: tuple[Mutation, ...] = (
     # -- the failures listed in issue 20 ------------------------------------------------------
-    Mutation("tune-pm-loosened-10deg", "tuner", ("analysis/tune.py",),
+    Mutation("tune-pm-loosened-10deg", "tuner", ("analysis/tune_fitness.py",),
              "if pm is not None and pm < spec.min_phase_margin_deg:",
              "if pm is not None and pm < spec.min_phase_margin_deg - 10.0:",
              (T + "analysis/test_tune_rules.py", T + "analysis/test_verdicts_near_thresholds.py")),
@@ -90,14 +90,14 @@ MUTATIONS: tuple[Mutation, ...] = (
              "MIN_PHASE_MARGIN_DEG = 30.0", "MIN_PHASE_MARGIN_DEG = 20.0",
              (T + "analysis/test_check.py", T + "analysis/test_tune_rules.py",
               T + "analysis/test_verdicts_near_thresholds.py")),
-    Mutation("tune-every-candidate-feasible", "tuner", ("analysis/tune.py",),
+    Mutation("tune-every-candidate-feasible", "tuner", ("analysis/tune_fitness.py",),
              '"feasible": tier == 0, "fitness": fitness, "objective": objective, "violation": v,',
              '"feasible": True, "fitness": fitness, "objective": objective, "violation": v,',
              (T + "analysis/test_tune_rules.py",
               T + "analysis/test_tune.py::test_search_reaches_feasibility_and_improves_on_the_start",
               T + "analysis/test_tune.py::"
               "test_a_candidate_that_fails_only_a_scenario_is_infeasible_and_ranks_after_feasible_ones")),
-    Mutation("tune-scenario-failures-ignored", "tuner", ("analysis/tune.py",),
+    Mutation("tune-scenario-failures-ignored", "tuner", ("analysis/tune_fitness.py",),
              "tier = 1 if v > 0 else 0", "tier = 0",
              (T + "analysis/test_tune_rules.py", T + "analysis/test_tune.py::"
               "test_a_candidate_that_fails_only_a_scenario_is_infeasible_and_ranks_after_feasible_ones")),
