@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ..configtext import config_overrides, config_text, toml_value
+from ..configtext import config_overrides, config_text, portable_overrides, toml_value
 from ..errors import ParameterError
 from ..files import write_atomic, write_json
 from ..params import ParameterSet, key_info
@@ -256,7 +256,7 @@ def write_identification(out: Path, *, params: ParameterSet, ident: Identificati
     if ident.unidentifiable:  # an undetermined key keeps its start value, never the fit's
         keep = {k: report.data["keys"][k]["start"] for k in ident.unidentifiable}
         final = final.with_overrides(nest_overrides(keep))
-    flat = config_overrides(final)
+    flat = portable_overrides(config_overrides(final), out)  # a law file relative to out
     notes = {k: f"+- {errors[k]:.3g} (start {report.data['keys'][k]['start']:.6g})"
              for k in errors if k in flat}
     head = ("Identified by `flexdesign identify` from "
