@@ -314,6 +314,7 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
         No start converged.
     """
     begin = time.perf_counter()
+    params = _drive_of(params, records, keys)
     loop = sampled_loop(params, ideal=True)
     est = estimation_keys(params, keys, loop=loop)
     interval = max(1, int(round(interval_s / loop.period)))
@@ -383,7 +384,8 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
     se, corr, sv = covariance(est, jac_all, len(est), residual=r_all,
                                cluster_rows=2 * max(1, int(round(IDENTIFY_CLUSTER_S
                                                                  / loop.period))))
-    se_white = covariance(est, jac_all, len(est))[0] * math.sqrt(variance)
+    with np.errstate(invalid="ignore"):  # an infinite error stays infinite
+        se_white = covariance(est, jac_all, len(est))[0] * math.sqrt(variance)
     return Identification(
         keys=est, estimate=theta, standard_error=se, correlation=corr, singular_values=sv,
         unidentifiable=unidentifiable_keys(est, theta, se, corr), cost=cost, start_cost=start_cost,
@@ -399,6 +401,24 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
 
 #: Evaluations over which the refinement's cost must have settled when it runs out of them.
 _SETTLE = 8
+
+
+def _drive_of(params: ParameterSet, records: Sequence[RigLog],
+              keys: Sequence[str]) -> ParameterSet:
+    """The model's drive for the logs: the configured one for the commanded voltage; none (no
+    limit, no lag) for the applied voltage, which is what came out of the drive."""
+    kinds = {r.voltage_is for r in records}
+    if kinds != {"applied"}:
+        if len(kinds) > 1:
+            raise ParameterError("--data: the logs mix the commanded and the applied voltage "
+                                 "(log.voltage_is); fit logs of one kind together")
+        return params
+    drive = [k for k in keys if k.startswith("drive.")]
+    if drive:
+        raise ParameterError(f"{drive[0]}: cannot be estimated from the applied voltage "
+                             "(log.voltage_is = \"applied\": the voltage after the drive); log "
+                             "the commanded voltage to estimate the drive")
+    return params.with_overrides({"drive": {"tau_e": 0.0, "u_max": math.inf}})
 
 
 def _refine(loop: SampledLoop, symbols: tuple[str, ...], keys: Sequence[EstimatedKey],

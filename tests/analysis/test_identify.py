@@ -67,6 +67,17 @@ def test_keys_the_model_cannot_estimate_are_refused_naming_the_rule(keys, messag
         estimation_keys(PRESET, keys)
 
 
+def test_logs_of_the_applied_voltage_fit_a_model_without_the_drive():
+    t = np.arange(300) * PRESET.sensors.period
+    zero = np.zeros(t.size)
+    applied = RigLog(t, zero, zero, zero, "a.csv", voltage_is="applied")
+    with pytest.raises(ParameterError, match=r"drive.tau_e: cannot be estimated from the applied "
+                                             r"voltage"):
+        identify(START, [applied], ["plant.F_C", "drive.tau_e"])
+    with pytest.raises(ParameterError, match=r"--data: the logs mix the commanded and the applied"):
+        identify(START, [applied, RigLog(t, zero, zero, zero, "b.csv")], ["plant.F_C"])
+
+
 def test_estimated_keys_start_at_the_models_values_within_their_ranges():
     keys = estimation_keys(START, ["plant.zeta_2", "drive.tau_e", "plant.F_C", "gauge_offset"])
     zeta, tau, f_c, offset = keys
