@@ -16,7 +16,7 @@ succeeded:
   (the residuals' autocorrelation), ``frf.png`` (the Welch estimates u -> theta_dot and u ->
   curvature of the first log beside the start's and the identified model's responses);
 - with ``uncertainty_out``: an uncertainty spec (:mod:`flexdesign.uncertainty`) of the identified
-  keys, :func:`uncertainty_text`.
+  keys with their correlations, :func:`uncertainty_text`.
 
 The models' outputs on a log are simulated from the initial state the fit estimated for it
 (identified) or from rest at its first angle (start, and every validation log: a validation log
@@ -210,28 +210,22 @@ def _mode(m) -> dict[str, float]:
 
 def uncertainty_text(ident: Identification, params: ParameterSet, *, runs: int = 100,
                      seed: int = 0) -> str:
-    """An uncertainty spec of the identified keys: independent normals at the estimates with the
-    standard errors, truncated at :data:`TRUNCATION_SE` errors and inside each key's admissible
-    range; the correlations the fit found are reported in the head (the spec format draws keys
-    independently), and the keys the data cannot determine are left out (named)."""
+    """An uncertainty spec of the identified keys: normals at the estimates with the standard
+    errors, truncated at :data:`TRUNCATION_SE` errors and inside each key's admissible range,
+    drawn together with the fit's correlations (the spec's ``[correlation]`` table, a Gaussian
+    copula); the keys the data cannot determine are left out (named)."""
+    names = [k.key for k in ident.keys]
+    left = [k for k in names if k in ident.unidentifiable or k == GAUGE_OFFSET]
+    kept = [i for i, k in enumerate(names) if k not in left]
     lines = ["# Uncertainty of the identified keys (flexdesign identify): normal at the estimate "
              "with its standard error,",
-             f"# truncated at +-{TRUNCATION_SE:g} errors.  The spec draws the keys independently; "
-             "the fit's correlations:"]
-    names = [k.key for k in ident.keys]
-    for i in range(len(names)):
-        for j in range(i + 1, len(names)):
-            c = ident.correlation[i, j]
-            if abs(c) >= 0.3:
-                lines.append(f"#   {names[i]} ~ {names[j]}: {c:+.3f}")
-    left = [k for k in names if k in ident.unidentifiable or k == GAUGE_OFFSET]
+             f"# truncated at +-{TRUNCATION_SE:g} errors, drawn with the fit's correlations."]
     if left:
         lines.append("# Left out (not a key of the arm, or not determined by the data): "
                      + ", ".join(left))
     lines += ["", f"runs = {runs}", f"seed = {seed}", 'noise = "per-run"', ""]
-    for i, k in enumerate(ident.keys):
-        if k.key in left:
-            continue
+    for i in kept:
+        k = ident.keys[i]
         est, se = float(ident.estimate[i]), float(ident.standard_error[i])
         info = key_info(params, k.key)
         low, high = est - TRUNCATION_SE * se, est + TRUNCATION_SE * se
@@ -242,6 +236,20 @@ def uncertainty_text(ident: Identification, params: ParameterSet, *, runs: int =
         lines += [f"[{k.key}]", 'distribution = "normal"', f"mean = {toml_value(est)}",
                   f"std = {toml_value(se)}", f"low = {toml_value(low)}",
                   f"high = {toml_value(high)}", ""]
+    if len(kept) > 1:
+        corr = ident.correlation[np.ix_(kept, kept)]
+        # a correlation of +-1 to the last digit is not positive definite: shrink towards the
+        # identity by the least amount that makes it so
+        shrink = 0.0
+        while np.linalg.eigvalsh((1 - shrink) * corr + shrink * np.eye(len(kept))).min() <= 1e-9:
+            shrink = max(2 * shrink, 1e-6)
+        corr = (1 - shrink) * corr + shrink * np.eye(len(kept))
+        rows = ",\n          ".join("[" + ", ".join(f"{v:.6f}" if i != j else "1.0"
+                                                     for j, v in enumerate(row)) + "]"
+                                     for i, row in enumerate(corr))
+        lines += ["[correlation]  # of the estimates (identify.json has them to the last digit)",
+                  "keys = [" + ", ".join(f'"{names[i]}"' for i in kept) + "]",
+                  f"matrix = [{rows}]", ""]
     return "\n".join(lines)
 
 

@@ -33,6 +33,17 @@ range.  ``link.tip_mass`` and ``link.length`` are calibrated when unset; their n
 calibrated value, and a run that samples one of them keeps the other at its calibrated value.
 ``sensors.noise_seed`` is not sampled: with ``noise = "per-run"`` it is derived per run.
 
+Correlated keys: a top-level table ``[correlation]`` with ``keys`` (continuous keys of the spec)
+and ``matrix`` (their correlation matrix: symmetric, ones on the diagonal, positive definite)
+draws those keys together through a Gaussian copula: each key's uniform draw is mapped to a
+standard normal, the normals are correlated by the Cholesky factor of the matrix and mapped back,
+so every key keeps its own distribution (truncation included) and two normals get the correlation
+asked.  ``flexdesign identify --uncertainty-out`` writes one with the fit's correlations::
+
+    [correlation]
+    keys = ["plant.F_C", "plant.F_V"]
+    matrix = [[1.0, -0.98], [-0.98, 1.0]]
+
 Seeds: run ``i`` draws its values from ``numpy.random.SeedSequence([seed, i])`` (first spawned
 child) and its noise seed from the second child, so a run's values depend only on the master seed
 and its index, never on how the runs are split into chunks or workers.
@@ -74,7 +85,7 @@ DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
 }
 _REQUIRED = {"uniform": ("low", "high"), "normal": ("std",), "lognormal": ("sigma",),
              "choice": ("values",)}
-_TOP_LEVEL = ("runs", "seed", "noise")
+_TOP_LEVEL = ("runs", "seed", "noise", "correlation")
 #: The rules of a spec's keys: its top level, and the keys of a distribution's table.
 SPEC_KEYS: dict[str, FieldInfo] = {
     "runs": FieldInfo("", "number of runs", "count"),
@@ -154,7 +165,10 @@ class Distribution:
 
     def sample(self, rng: np.random.Generator) -> Any:
         """One value drawn with ``rng`` (exactly one ``rng.random()`` call per value)."""
-        u = rng.random()
+        return self.quantile(rng.random())
+
+    def quantile(self, u: float) -> Any:
+        """The value at probability ``u`` in [0, 1) (the inverse of the distribution function)."""
         if self.kind == "uniform":
             return self.low + (self.high - self.low) * u
         if self.kind == "choice":
@@ -207,6 +221,9 @@ class UncertaintySpec:
         one of them (empty when the base set fixes both or the spec varies neither).
     source : str
         Where the spec came from (file name), for messages.
+    correlation : tuple
+        ``(keys, cholesky)``: the keys drawn together and the lower Cholesky factor of their
+        correlation matrix (``((), None)``: every key independent).
     """
 
     runs: int
@@ -215,6 +232,7 @@ class UncertaintySpec:
     distributions: tuple[Distribution, ...]
     calibrated: dict[str, float]
     source: str = "uncertainty"
+    correlation: tuple = ((), None)
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -228,7 +246,12 @@ class UncertaintySpec:
         of a sampled link length / tip mass.
         """
         rng, noise_seed = run_seeds(self.seed, index)
-        out: dict[str, Any] = {d.key: d.sample(rng) for d in self.distributions}
+        u = {d.key: rng.random() for d in self.distributions}  # one draw per key, in file order
+        keys, chol = self.correlation
+        if keys:  # the Gaussian copula (module docstring)
+            z = chol @ ndtri(np.clip([u[k] for k in keys], 1e-300, 1.0 - 1e-16))
+            u |= dict(zip(keys, (float(v) for v in ndtr(z)), strict=True))
+        out: dict[str, Any] = {d.key: d.quantile(u[d.key]) for d in self.distributions}
         for key, value in self.calibrated.items():
             out.setdefault(key, value)
         if self.noise == "per-run":
@@ -243,7 +266,8 @@ class UncertaintySpec:
         """Copy with another run count and/or master seed (validated)."""
         n = self.runs if runs is None else check(f"{self.source}: runs", SPEC_KEYS["runs"], runs)
         s = self.seed if seed is None else check(f"{self.source}: seed", SPEC_KEYS["seed"], seed)
-        return UncertaintySpec(n, s, self.noise, self.distributions, self.calibrated, self.source)
+        return UncertaintySpec(n, s, self.noise, self.distributions, self.calibrated, self.source,
+                               self.correlation)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-friendly summary (runs, seed, noise, one readable line per key)."""
@@ -440,7 +464,44 @@ def parse_uncertainty(data: Mapping[str, Any], base: ParameterSet, *,
     calibrated = {}
     if link.calibrate and any(k in keys for k in _CALIBRATED):
         calibrated = {k: nominals[k] for k in _CALIBRATED if k not in keys}
-    return UncertaintySpec(runs, seed, noise, tuple(dists), calibrated, source)
+    correlation = _correlation(data.get("correlation"), dists, source)
+    return UncertaintySpec(runs, seed, noise, tuple(dists), calibrated, source, correlation)
+
+
+def _correlation(table: Any, dists: Sequence[Distribution], source: str) -> tuple:
+    """``(keys, cholesky)`` of a ``[correlation]`` table (``((), None)`` without one)."""
+    if table is None:
+        return (), None
+    where = f"{source}: correlation"
+    if not isinstance(table, Mapping) or set(table) != {"keys", "matrix"}:
+        raise ParameterError(f"{where}: must be a table with keys = [...] and matrix = [[...]]")
+    keys = table["keys"]
+    kinds = {d.key: d.kind for d in dists}
+    if (not isinstance(keys, list) or len(keys) < 2
+            or not all(isinstance(k, str) for k in keys) or len(set(keys)) != len(keys)):
+        raise ParameterError(f"{where}.keys: must name two or more different keys, got {keys!r}")
+    for k in keys:
+        if k not in kinds:
+            raise ParameterError(f"{where}.keys: {k} has no distribution in the spec"
+                                 f"{did_you_mean(k, kinds)}")
+        if kinds[k] == "choice":
+            raise ParameterError(f"{where}.keys: {k} is a choice; only continuous keys correlate")
+    try:
+        matrix = np.array(table["matrix"], dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{where}.matrix: must be a square list of lists of numbers") from None
+    n = len(keys)
+    if matrix.shape != (n, n) or not np.all(np.isfinite(matrix)):
+        raise ParameterError(f"{where}.matrix: must be {n} x {n} finite numbers (one row and "
+                             f"column per key), got shape {matrix.shape}")
+    if not np.allclose(matrix, matrix.T, atol=1e-12) or not np.allclose(np.diag(matrix), 1.0):
+        raise ParameterError(f"{where}.matrix: must be symmetric with ones on its diagonal")
+    try:
+        chol = np.linalg.cholesky(matrix)
+    except np.linalg.LinAlgError:
+        raise ParameterError(f"{where}.matrix: must be positive definite (a correlation matrix "
+                             "of keys that are not exactly dependent)") from None
+    return tuple(keys), chol
 
 
 def load_uncertainty(path: str | Path, base: ParameterSet) -> UncertaintySpec:

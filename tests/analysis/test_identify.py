@@ -135,7 +135,7 @@ def test_six_keys_lie_within_three_standard_errors_of_the_truth_and_the_outputs_
     # the uncertainty spec draws around the estimates with their errors
     unc = load_uncertainty(spec, PRESET)
     dist = {d.key: d for d in unc.distributions}
-    assert set(dist) == set(SIX)
+    assert set(dist) == set(SIX) and unc.correlation[0] == tuple(SIX)  # drawn together
     assert dist["plant.F_C"].loc == pytest.approx(report["keys"]["plant.F_C"]["estimate"])
     assert dist["plant.F_C"].scale == pytest.approx(report["keys"]["plant.F_C"]["standard_error"])
     for png in ("fit.png", "whiteness.png", "frf_w0pp.png", "frf_theta_dot.png"):

@@ -123,3 +123,50 @@ def test_the_shipped_examples_are_valid():
         assert spec.runs >= 100 and spec.distributions
         assert all(math.isfinite(v) for r in spec.runs_overrides(5) for v in r.values()
                    if isinstance(v, float))
+
+
+# -- correlated keys (a Gaussian copula) ---------------------------------------------------------
+
+_PAIR = ('runs = 3000\nseed = 5\n[plant.F_C]\ndistribution = "normal"\nmean = 5.0\nstd = 0.1\n'
+         'low = 4.0\nhigh = 6.0\n[plant.F_V]\ndistribution = "uniform"\nlow = 0.9\nhigh = 1.1\n')
+
+
+def test_correlated_keys_keep_their_distributions_and_get_the_correlation():
+    import tomllib
+
+    from flexdesign.uncertainty import parse_uncertainty
+    base = load_preset()
+    independent = parse_uncertainty(tomllib.loads(_PAIR), base)
+    correlated = parse_uncertainty(tomllib.loads(
+        _PAIR + '[correlation]\nkeys = ["plant.F_C", "plant.F_V"]\n'
+                'matrix = [[1.0, -0.8], [-0.8, 1.0]]\n'), base)
+    a = np.array([[d["plant.F_C"], d["plant.F_V"]] for d in independent.runs_overrides()])
+    b = np.array([[d["plant.F_C"], d["plant.F_V"]] for d in correlated.runs_overrides()])
+    assert abs(np.corrcoef(a.T)[0, 1]) < 0.06                 # 3000 draws: |r| < 0.06 by chance
+    # the normal's rank correlation with the uniform is 6/pi asin(rho/2) = -0.786 for rho -0.8
+    from scipy.stats import spearmanr
+    assert spearmanr(b[:, 0], b[:, 1]).statistic == pytest.approx(-0.786, abs=0.03)
+    # each key keeps its own distribution: the first key's draws are the same numbers (to the
+    # round-off of the normal's distribution function and its inverse)
+    np.testing.assert_allclose(a[:, 0], b[:, 0], rtol=1e-12)
+    assert b[:, 1].min() >= 0.9 and b[:, 1].max() <= 1.1
+    assert np.mean(b[:, 1]) == pytest.approx(1.0, abs=0.005)
+
+
+@pytest.mark.parametrize("table, message", [
+    ('keys = ["plant.F_C"]\nmatrix = [[1.0]]', r"correlation.keys: must name two or more"),
+    ('keys = ["plant.F_C", "plant.F_X"]\nmatrix = [[1, 0], [0, 1]]',
+     r"correlation.keys: plant.F_X has no distribution in the spec"),
+    ('keys = ["plant.F_C", "plant.F_V"]\nmatrix = [[1, 0.5], [0.4, 1]]',
+     r"correlation.matrix: must be symmetric with ones on its diagonal"),
+    ('keys = ["plant.F_C", "plant.F_V"]\nmatrix = [[1, 1], [1, 1]]',
+     r"correlation.matrix: must be positive definite"),
+    ('keys = ["plant.F_C", "plant.F_V"]\nmatrix = [[1, 0]]', r"correlation.matrix: must be 2 x 2"),
+    ('keys = ["plant.F_C", "plant.F_V"]', r"correlation: must be a table with keys"),
+])
+def test_a_bad_correlation_table_names_the_rule(table, message):
+    import tomllib
+
+    from flexdesign.uncertainty import parse_uncertainty
+    with pytest.raises(ParameterError, match=message):
+        parse_uncertainty(tomllib.loads(_PAIR + "[correlation]\n" + table + "\n"), load_preset())
