@@ -20,41 +20,57 @@ Weighted least squares, the maximum-likelihood estimate under white Gaussian sen
 
 with s_theta = Delta / sqrt(12) (the encoder's quantum Delta as uniform noise) and
 s_w^2 = s_n^2 + q^2 / 12 (the gauge's noise ``sensors.strain_noise_std`` and its A/D step q).
-It is solved by **multiple shooting** (Bock): each log is cut into intervals of
-:data:`~flexdesign.defaults.IDENTIFY_INTERVAL_S`; the state at the start of each interval is a
-decision variable and continuity between intervals an equality constraint, so an error in the
-parameters cannot accumulate over the whole record (an open-loop hub drifts) and the start needs
-only be near the measured path (the nodes start on the start model's path with the measured
-angle).  IPOPT (through ``casadi.nlpsol``) solves it with a **Gauss-Newton** Hessian J^T J of the
-residuals (passed as ``hess_lag``; it needs first derivatives only) plus a small
-Levenberg-Marquardt term :data:`~flexdesign.defaults.IDENTIFY_REGULARISATION` that keeps the
-steps bounded in directions the data do not see (a stuck hub forgets its velocity).  The key's
-admissible ranges (:func:`flexdesign.params.key_info`) are bounds.  The per-sample model and its
-Jacobian are compiled to native code (:func:`flexdesign.compile.compile_function`).
+It is solved in two phases.
+
+1. **Multiple shooting** (Bock): each log is cut into intervals of
+   :data:`~flexdesign.defaults.IDENTIFY_INTERVAL_S`; the state at the start of each interval is a
+   decision variable and continuity between intervals an equality constraint, so an error in the
+   parameters cannot accumulate over the whole record (an open-loop hub drifts) and the start
+   needs only be near the measured path (the nodes start on the start model's path with the
+   measured angle).  IPOPT (through ``casadi.nlpsol``) solves it with a **Gauss-Newton** Hessian
+   J^T J of the residuals (passed as ``hess_lag``; it needs first derivatives only) plus a small
+   Levenberg-Marquardt term :data:`~flexdesign.defaults.IDENTIFY_REGULARISATION` that keeps the
+   steps bounded in directions the data do not see (a stuck hub forgets its velocity); the keys'
+   admissible ranges (:func:`flexdesign.params.key_info`) are bounds.  It hands over once its
+   cost has settled with the intervals within :data:`~flexdesign.defaults.IDENTIFY_MAX_DEFECT`
+   of joined (or after :data:`~flexdesign.defaults.IDENTIFY_MAX_ITERATIONS`).
+2. **Single shooting** in the keys and each log's initial state, from there (SciPy's
+   trust-region reflective least squares with the model's exact sensitivities,
+   :func:`~flexdesign.analysis.identify_model.sensitivities`), each log started from its first
+   node and from rest at its first angle, the lower cost kept.  Near the optimum, where
+   stick-slip makes the continuity constraints hard to close to the last digit, it has none left
+   to close.
+
+The per-sample model and its Jacobian are compiled to native code
+(:func:`flexdesign.compile.compile_function`).
 
 The stick switch.  The static friction model's Karnopp band (``friction.v_stick``) and its
 stick arrest (``friction.t_stick``) are kept exactly as the simulation runs them: changing them
 would identify another model than the one every other command uses.  Karnopp friction is
 continuous in the velocity and the holding force, so the cost is continuous, but its derivative
-jumps where a sample enters or leaves the band; Gauss-Newton uses the derivative of the branch
-each sample is on, which converges near the solution, and several starts (``starts``, spread
-around the configured values) guard against the local minima stick-slip can make.  The LuGre
-model is smooth and needs none of this.
+jumps where a sample enters or leaves the band: the gradient never vanishes at the optimum, so
+the second phase ends when its cost has settled (:data:`~flexdesign.defaults.IDENTIFY_SETTLED`)
+and says whether that was at a stationary point (:attr:`Identification.stationary`).  A change of
+the parameters that moves a stick event by a sample makes local minima; several starts
+(``starts``, spread around the configured values) guard against them, and the benchmark
+(``benchmarks/identify.py``) measures how often they are met.  The LuGre model is smooth and has
+none of this.
 
 Error bars
 ----------
 At the estimate, the sensitivities of the outputs to the keys and to each log's initial state
-(nuisance parameters) are propagated through the whole record (single shooting: the same model
-once more, differentiated), J = d r / d (keys, x_0).  The covariance of the keys is the keys'
-block of s^2 (J^T J)^-1, s^2 = 2 cost / (N - n) the a-posteriori variance factor (1 when the
-configured noise levels are right).  The singular values of J with its columns scaled by the
-keys' values (the scaled sensitivity) show how many combinations the data determine.  A key is
-**unidentifiable** when its relative standard error exceeds
-:data:`~flexdesign.defaults.IDENTIFY_MAX_RELATIVE_ERROR`; it is named, with the key it is most
-correlated with, never silently returned as if it were known.
+(nuisance parameters) are propagated through the whole record, J = d r / d (keys, x_0).  The
+covariance of the keys is the cluster-robust (sandwich) one over clusters of
+:data:`~flexdesign.defaults.IDENTIFY_CLUSTER_S` (the encoder's quantisation error is constant
+while the hub is stuck, so the residuals are not white; the inverse Fisher information
+s^2 (J^T J)^-1, s^2 = 2 cost / (N - n), is kept as ``standard_error_white``).  The singular values
+of J with its columns scaled by the keys' values (the scaled sensitivity) show how many
+combinations the data determine.  A key is **unidentifiable** when its relative standard error
+exceeds :data:`~flexdesign.defaults.IDENTIFY_MAX_RELATIVE_ERROR`; it is named, with the key it is
+most correlated with, never silently returned as if it were known.
 
-:func:`predicted_errors` evaluates the same covariance at the configured values for a planned
-voltage (the experiment design of ``flexdesign excite``).
+:func:`~flexdesign.analysis.identify_model.predicted_errors` evaluates the white-noise covariance
+at the configured values for a planned voltage (the experiment design of ``flexdesign excite``).
 """
 
 from __future__ import annotations
