@@ -258,6 +258,7 @@ def test_closed_loop_writes_the_reference_file(tmp_path, capsys):
         facts["predicted_standard_errors_note"]
 
 
+@pytest.mark.slow  # compiles the identification's sensitivities of its key set (~4.5 s CPU cold)
 def test_excite_json_holds_the_predicted_standard_errors_of_the_keys(tmp_path, capsys):
     keys = ["plant.F_C", "plant.F_SC", "plant.F_V", "plant.J_h"]
     assert _run(tmp_path, "--keys", ",".join(keys)) == 0
