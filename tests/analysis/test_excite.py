@@ -230,6 +230,7 @@ def _run(tmp_path, *extra: str) -> tuple[int, str, str]:
                  *extra])
 
 
+@pytest.mark.slow  # compiles the identification's sensitivities of its key set (~4.7 s CPU cold)
 def test_excite_writes_the_voltage_the_plot_and_the_facts(tmp_path, capsys, params, short):
     assert _run(tmp_path, "--keys", "plant.F_C,plant.J_h") == 0
     out = capsys.readouterr().out
