@@ -206,21 +206,13 @@ class Identification:
         """Standard errors by key."""
         return {k.key: float(v) for k, v in zip(self.keys, self.standard_error, strict=True)}
 
-    def covariance(self) -> np.ndarray:
-        """Covariance matrix of the estimates."""
-        s = self.standard_error
-        return self.correlation * np.outer(s, s)
-
 
 @dataclass
 class _Problem:
     """The multiple-shooting NLP of one set of logs (built once, solved from several starts)."""
 
     solver: ca.Function
-    n_theta: int
     node_counts: list[int]
-    nx: int
-    state_scale: np.ndarray
     lbx: np.ndarray
     ubx: np.ndarray
     cost: ca.Function
@@ -271,7 +263,7 @@ def _build_problem(loop: SampledLoop, f: ca.Function, keys: Sequence[EstimatedKe
     lbx[:n_th] = [k.lower / k.scale for k in keys]
     ubx[:n_th] = [k.upper / k.scale for k in keys]
     cost = ca.Function("cost", [w], [0.5 * ca.sumsqr(r)])
-    return _Problem(solver, n_th, counts, nx, state_scale, lbx, ubx, cost)
+    return _Problem(solver, counts, lbx, ubx, cost)
 
 
 def _initial_nodes(f: ca.Function, rec: RigLog, x0: np.ndarray, th: np.ndarray, p: np.ndarray,

@@ -19,7 +19,7 @@ The estimator itself is :mod:`flexdesign.analysis.identify`.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -279,18 +279,14 @@ def check_record(record: RigLog, period: float) -> None:
                              f"{dt[i]:.6g} s")
 
 
-def simulate_record(params: ParameterSet, record: RigLog, *, x0: np.ndarray | None = None,
-                    values: Mapping[str, float] | None = None) -> np.ndarray:
-    """The model's readings (2 x n: hub angle, gauge) for the record's voltage from ``x0``
-    (default: at rest at the first measured angle), with ``values`` by key (default: the
-    configured ones)."""
+def simulate_record(params: ParameterSet, record: RigLog, *,
+                    x0: np.ndarray | None = None) -> np.ndarray:
+    """The model's readings (2 x n: hub angle, gauge) of ``params`` for the record's voltage from
+    ``x0`` (default: at rest at the first measured angle)."""
     loop = sampled_loop(params, ideal=True)
-    keys = estimation_keys(params, list(values or {}) or ["plant.J_h"], loop=loop)
-    th = start_values(keys, [values[k.key] for k in keys] if values else None)
-    f = sample_function(loop, tuple(k.symbol for k in keys))
     x0 = rest_state(loop, float(record.theta[0])) if x0 is None else np.asarray(x0, float)
-    sim = accumulated(f, len(record), ("sample", loop.key, tuple(k.symbol for k in keys)))
-    _, ys = sim(x0, record.u[None, :], th, loop.parameter_vector(params))
+    sim = accumulated(sample_function(loop, ()), len(record), ("sample", loop.key, ()))
+    _, ys = sim(x0, record.u[None, :], np.zeros(0), loop.parameter_vector(params))
     return np.asarray(ys)
 
 
