@@ -6,7 +6,12 @@ Each item of a comparison is a law with its keys and, optionally, a shaper of th
 - ``FILE.toml`` -- the ``[controller]`` section of a config (a tuned gain set, say), read
   relative to that file;
 - either with ``+SHAPER`` (``lqg+zvd``): the reference shaped by ZV, ZVD or EI, designed from the
-  item's own loop (:func:`flexdesign.analysis.shaping.resolve_shaper`).
+  item's own loop or run (``trajectory.shaper_mode``, :func:`flexdesign.analysis.shaping.
+  resolve_shaper`).  Unless the base configuration sets the design mode, the shaper is designed in
+  both of :data:`~flexdesign.analysis.shaping.SHAPER_MODES` as well
+  (:func:`~flexdesign.analysis.shaping.shaper_designs`) and each design's nominal run is reported
+  (``shaper_designs`` of the row: its frequency, damping and tip residual; the second table of
+  ``compare.md``), so that the two designs are seen side by side for every law.
 
 Everything else -- plant, link, friction, sensors, trajectory -- is the base configuration's, so
 the laws face the same arm.  For each item the study reports what the law's own commands report,
@@ -50,7 +55,7 @@ from flexdesign.study import StudyFolder
 from .check import check_stability
 from .errors import AnalysisInputError
 from .robustness import LinearVerdicts, run_robustness
-from .shaping import resolve_shaper
+from .shaping import SHAPER_MODES, resolve_shaper, shaper_designs
 
 __all__ = ["STUDY", "RUNS_DIR", "CompareItem", "CompareResult", "compare_items", "run_compare",
            "compare_markdown",
@@ -64,6 +69,7 @@ class CompareItem:
     label: str
     params: ParameterSet
     shaper: dict = field(default_factory=lambda: {"kind": "none"})
+    designs: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -99,9 +105,12 @@ def _item(base: ParameterSet, text: str, *, shaper: str | None,
         params = base.with_overrides({"controller": {"law": spec}}, base_dir=base_dir)
         label = spec.rpartition(":")[2] if ":" in spec else spec
     params = params.with_overrides({"trajectory": {"shaper": kind}})
+    traj = params.trajectory
+    designs = shaper_designs(params) if math.isnan(traj.shaper_frequency_hz) \
+        and math.isnan(traj.shaper_damping) else {}
     params, info = resolve_shaper(params)
     return CompareItem(label=label + ("" if kind == "none" else f"+{kind}"), params=params,
-                       shaper=info)
+                       shaper=info, designs=designs)
 
 
 def compare_items(base: ParameterSet, laws: Sequence[str], *, shaper: str | None = None,
@@ -164,6 +173,34 @@ def _sampled_margins(check) -> dict[str, float | None]:
     return {"sampled_gm_db": smallest("gain_margin_db", True),
             "sampled_pm_deg": smallest("phase_margin_deg"),
             "sampled_dm_s": smallest("delay_margin_s")}
+
+
+_RESIDUAL = METRICS["tip_residual_vibration_m"]
+
+
+def _designs(item: CompareItem, own_residual: float | None, duration: float) -> dict[str, dict]:
+    """Each shaper design of ``item`` with its nominal run's tip residual (the item's own design:
+    its run's)."""
+    out = {}
+    for mode, (params, info) in item.designs.items():
+        if params is None:
+            out[mode] = info
+            continue
+        t = params.trajectory
+        entry = {"frequency_hz": t.shaper_frequency_hz, "damping": t.shaper_damping,
+                 "source": info["source"]}
+        if t == item.params.trajectory:
+            entry["tip_residual_vibration_m"] = own_residual
+        else:
+            try:
+                result = run_law(params, duration=duration, truncation=False)
+            except SimulationDiverged as exc:
+                out[mode] = {"error": f"the nominal run diverged ({exc})"}
+                continue
+            (run,) = result.runs.values()
+            entry |= worst_values(run, params, (_RESIDUAL,))
+        out[mode] = entry
+    return out
 
 
 def _row(item: CompareItem, run, check, robust: dict | None) -> dict[str, Any]:
@@ -278,7 +315,11 @@ def run_compare(base: ParameterSet, items: Sequence[CompareItem], *, duration: f
             robust = study.report
             say(f"{item.label}: {study.batch.chunks_computed} chunk(s) computed, "
                 f"{study.batch.chunks_reused} reused")
-        rows.append(_row(item, run, check, robust))
+        row = _row(item, run, check, robust)
+        if item.designs:
+            say(f"{item.label}: the shaper designed from the loop and from the run")
+            row["shaper_designs"] = _designs(item, row[_RESIDUAL.name], duration)
+        rows.append(row)
     info = None if uncertainty is None else {"runs": uncertainty.runs, "seed": uncertainty.seed,
                                              "spec": uncertainty.as_dict()}
     return CompareResult(items=tuple(items), rows=tuple(rows), runs=runs,
@@ -323,7 +364,33 @@ def compare_markdown(result: CompareResult) -> str:
         notes.append(f"Uncertainty: {result.uncertainty['runs']} draws (seed "
                      f"{result.uncertainty['seed']}), the same for every law; a law's designed "
                      "values are designed once on the nominal plant and held on every draw.")
-    return "\n".join(lines) + "\n\n" + "\n".join(notes) + "\n"
+    return "\n".join(lines) + "\n\n" + "\n".join(notes) + "\n" + _designs_markdown(result)
+
+
+def _designs_markdown(result: CompareResult) -> str:
+    """The table of each shaped item's shaper in both design modes ("" when none has them)."""
+    rows = [r for r in result.rows if r.get("shaper_designs")]
+    if not rows:
+        return ""
+    scale, unit, digits = _shown(_RESIDUAL)
+    head = ["law"] + [f"{mode}: {x}" for mode in SHAPER_MODES
+                      for x in ("f [Hz]", "damping", f"tip residual [{unit}]")]
+    lines = ["", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [r["label"]]
+        for mode in SHAPER_MODES:
+            d = r["shaper_designs"].get(mode, {})
+            if "error" in d:
+                cells += ["-", "-", "none: " + d["error"].split(": ", 1)[-1]]
+                continue
+            cells += [_fmt(d.get("frequency_hz"), 1, 4), _fmt(d.get("damping"), 1, 3),
+                      _fmt(d.get("tip_residual_vibration_m"), scale, digits)]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Shaper designs: each shaped law's shaper designed on the least-damped flexible "
+              "pole of its linearised loop (`loop`) and on its tip's ringing in the dwells of "
+              "its unshaped nominal run (`residual`, `trajectory.shaper_mode`), and the tip "
+              "residual of each design's nominal run."]
+    return "\n".join(lines) + "\n"
 
 
 def compare_plot(result: CompareResult):

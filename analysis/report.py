@@ -17,6 +17,7 @@ import numpy as np
 
 from flexdesign.controllers import get_law, law_for
 from flexdesign.defaults import DELAY_SAMPLES
+from flexdesign.dwells import nominal_dwells
 from flexdesign.files import atomic_path, write_json
 from flexdesign.params import ParameterSet
 
@@ -36,6 +37,7 @@ from .margins import (
     root_locus_plot,
 )
 from .noise import NoiseComparison, compare_noise
+from .shaping import resolve_shaper
 from .spillover import SpilloverRow, spillover, spillover_plot
 
 __all__ = ["SCHEMA", "WrittenAnalysis", "analysis_data", "write_analysis"]
@@ -224,6 +226,8 @@ def analysis_data(params: ParameterSet, *, progress: Callable[[str], None] | Non
         locus = root_locus_km(params, point="dwell", modes=n)
     say("spillover N = 1..8")
     spill = spillover(params, point="dwell", delay_samples=_DELAY)
+    say("the nominal run's dwells: stick and ringing")
+    dwells = nominal_dwells(resolve_shaper(params)[0])
     say("noise: prediction and simulation")
     noise = compare_noise(params, point="peak_velocity", duration=noise_duration)
     noise_dwell = compare_noise(params, point="dwell", duration=noise_duration)
@@ -281,6 +285,7 @@ def analysis_data(params: ParameterSet, *, progress: Callable[[str], None] | Non
                                 "delay_margin_s": v.delay_margin_s,
                                 "lag_margin_s": v.lag_margin_s} for v in chk.verdicts]},
         "convergence": _convergence_json(chk),
+        "dwells": dwells.as_dict(),
     }
     if not paper:
         data["not_applicable"] = ("filter (24), the root locus in k_m and the gain maps (k, k_m), "

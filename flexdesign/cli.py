@@ -174,11 +174,15 @@ def _analyze(args: argparse.Namespace) -> int:
 
 def _check(args: argparse.Namespace) -> int:
     from flexdesign.analysis.check import check_stability
+    from flexdesign.analysis.shaping import resolve_shaper
+
+    from .dwells import dwells_summary
     params = load_params(args.config)
     kw = _check_kwargs(args, params) if args.modes is None else _given(args, **CHECK)
     result = check_stability(params, **kw, **_given(args, modes="modes"))
     print(result.summary() + ("" if result.converged is None else "\n\nconvergence in the number of "
           "modes (two added modes within the tolerances):\n" + result.convergence_table()))
+    print("\n" + dwells_summary(resolve_shaper(params)[0]))
     if result.converged is False:
         print(f"flexdesign check: the margins did not converge in the number of modes by "
               f"N = {result.max_modes}, so the verdict cannot be trusted", file=sys.stderr)

@@ -304,10 +304,14 @@ class TrajectoryParams(_Validated):
     R: float = _f("rad", "move amplitude R", "any")
     shaper: str = _f("", "input shaper of the reference (flexdesign.shaping)", "choice",
                      choices=("none", "zv", "zvd", "ei"))
-    shaper_frequency_hz: float = _f("Hz", "design frequency of the shaper (unset: the "
-                                    "least-damped flexible pole of the loop)", optional=True)
-    shaper_damping: float = _f("1", "design damping ratio of the shaper (unset: that pole's)",
-                               "ratio", optional=True)
+    shaper_frequency_hz: float = _f("Hz", "design frequency of the shaper (unset: from "
+                                    "trajectory.shaper_mode)", optional=True)
+    shaper_damping: float = _f("1", "design damping ratio of the shaper (unset: from "
+                               "trajectory.shaper_mode)", "ratio", optional=True)
+    shaper_mode: str = _f("", "where an unset shaper design mode comes from: 'loop', the "
+                          "least-damped flexible pole of the linearised loop; 'residual', the "
+                          "tip's ringing in the dwells of the nominal run "
+                          "(flexdesign.analysis.shaping)", "choice", choices=("loop", "residual"))
     kind: str = field(default="paper", metadata={"info": FieldInfo(
         "", "the reference: the paper's trajectory (50)-(51) or a file's (trajectory.file)",
         "choice", choices=("paper", "file"))})
