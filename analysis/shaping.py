@@ -23,6 +23,33 @@ every dwell of the paper's trajectory, for every built-in law with the static fr
 that is the clamped-hub mode (2.500 Hz, damping 0.0100 with the preset), which no law acting
 through a stuck hub can damp, whereas the loop's pole is that of the sliding loop (2.3-2.4 Hz,
 damping 0.12-0.19 for the lqg law).
+
+Which serves better: ``"loop"``, the default.  The tip's residual (``tip_residual_vibration_m``,
+mm) of the nominal 30 s runs, each law's shaper designed both ways (``flexdesign compare --config
+C --shaper K --laws adaptive,pd_strain,lqg,examples/checked_gains.toml,examples/tuned_gains.toml,
+examples/tuned_lqg.toml,examples/tuned_pd_strain.toml,examples/controllers/pid_notch.toml``, C a
+config with ``shaper_mode = "residual"``; measured 2026-12-22), loop / residual design, "-" where
+the loop's pole gives no shaper (EI for a damping above ~0.3, a ZVD too long for the dwell):
+
+=================  =======  ===========  ===========  ===========
+law                unshaped ZV           ZVD          EI
+=================  =======  ===========  ===========  ===========
+adaptive           3.91     2.36 / 3.52  - / 3.26     - / 3.23
+pd_strain          2.73     2.54 / 2.40  2.42 / 2.11  - / 2.09
+lqg                1.08     0.19 / 0.19  0.47 / 0.47  0.51 / 0.51
+checked_gains      2.48     2.00 / 2.07  1.65 / 1.73  1.59 / 1.71
+tuned_gains        1.28     0.37 / 0.29  0.39 / 0.42  0.44 / 0.45
+tuned_lqg          1.21     0.19 / 0.41  0.16 / 0.20  0.19 / 0.22
+tuned_pd_strain    2.18     0.79 / 1.09  0.55 / 0.67  0.53 / 0.65
+pid_notch (user)   2.11     2.05 / 2.49  1.93 / 2.64  - / 2.69
+=================  =======  ===========  ===========  ===========
+
+Of the 20 cases where both designs exist the residual one is better in 3, within 2 % in 3 (the
+lqg law's, whose pole is at 2.496 Hz) and worse in 14: the ringing
+in a dwell is free, but its amplitude is what the move leaves when the hub sticks, and the move
+is made by the sliding loop, whose pole the loop design cancels.  Its use: it exists for every
+law (the clamped-hub mode is lightly damped), where the loop's pole is too damped or too slow
+for an EI or a ZVD shaper.
 """
 
 from __future__ import annotations
@@ -103,7 +130,7 @@ class ResidualMode:
     Attributes
     ----------
     frequency_hz, damping : float
-        The fitted mode.
+        The fitted mode (a growing ringing's damping taken as 0).
     dwells, stuck : int
         The dwells fitted, and how many of them the hub sticks in.
     unexplained : float
@@ -138,7 +165,8 @@ def residual_mode(params: ParameterSet, *, duration: float = DURATION_S) -> Resi
         raise AnalysisInputError("trajectory.shaper_mode: 'residual' found no single mode the tip "
                                  "rings at in the nominal run's dwells; set shaper_frequency_hz "
                                  "and shaper_damping, or shaper_mode = 'loop'")
-    return ResidualMode(frequency_hz=fit.frequency_hz, damping=fit.damping, dwells=fit.records,
+    return ResidualMode(frequency_hz=fit.frequency_hz, damping=max(fit.damping, 0.0),
+                        dwells=fit.records,
                         stuck=report.stuck, unexplained=fit.residual_ratio)
 
 

@@ -11,7 +11,8 @@ for given (omega, zeta) they are solved exactly (``numpy.linalg.lstsq``) and the
 over the two nonlinear parameters only (variable projection, Golub & Pereyra 1973), with
 ``scipy.optimize.least_squares``.  Its start: the highest peak of the records' zero-padded
 spectrum (Hann window) for the frequency, a damping of :data:`START_DAMPING`; the search keeps the
-frequency within half a peak width of that start, so it cannot wander to another mode.
+frequency within :data:`SEARCH_SPAN` of that start, so it cannot wander to another mode.  A
+negative damping ratio is a ringing that grows.
 
 Records of a few periods suffice: the fit uses every sample, not the spacing of zero crossings or
 peaks.  A second mode in the records (the link's 36 Hz mode beside its 2.5 Hz one, say) is left in
@@ -30,10 +31,15 @@ from scipy.optimize import least_squares
 
 from .errors import ParameterError
 
-__all__ = ["START_DAMPING", "MIN_PERIODS", "Ringdown", "fit_ringdown"]
+__all__ = ["START_DAMPING", "SEARCH_SPAN", "MIN_PERIODS", "Ringdown", "fit_ringdown"]
 
 #: Damping ratio the search starts from.
 START_DAMPING = 0.05
+#: The search keeps the frequency within this fraction of its start (or one spectral resolution
+#: 1 / T of the longest record T, whichever is wider): a damped mode's spectral peak lies within
+#: a few per cent of its frequency, another mode of a beam (the link's second, at 14 times the
+#: first) well outside.
+SEARCH_SPAN = 0.3
 #: Least length of the longest record, in periods of the fitted mode, for a fit to be made.
 MIN_PERIODS = 1.0
 
@@ -45,7 +51,8 @@ class Ringdown:
     Attributes
     ----------
     frequency_hz, damping : float
-        Natural frequency omega / (2 pi) and damping ratio zeta of the fitted mode.
+        Natural frequency omega / (2 pi) and damping ratio zeta of the fitted mode (zeta < 0: the
+        ringing grows).
     amplitudes : tuple of float
         Each record's amplitude sqrt(a_k^2 + b_k^2) at its start.
     residual_ratio : float
@@ -137,8 +144,9 @@ def fit_ringdown(records: Sequence[tuple[np.ndarray, np.ndarray]]) -> Ringdown:
     def residual(z: np.ndarray) -> np.ndarray:
         return _projected(recs, 2 * math.pi * z[0], z[1])[0] / total
 
-    lo = max(f0 - width / 2, 0.5 * f0)
-    fit = least_squares(residual, [f0, START_DAMPING], bounds=([lo, 0.0], [f0 + width / 2, 0.99]),
+    reach = max(width, SEARCH_SPAN * f0)
+    fit = least_squares(residual, [f0, START_DAMPING],
+                        bounds=([max(f0 - reach, 0.5 * f0), -0.99], [f0 + reach, 0.99]),
                         x_scale=[width, 0.01], xtol=1e-12, ftol=1e-12, gtol=1e-12)
     f, zeta = (float(v) for v in fit.x)
     res, coef = _projected(recs, 2 * math.pi * f, zeta)

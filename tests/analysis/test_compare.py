@@ -70,7 +70,10 @@ def test_outputs_are_written(result, tmp_path):
     paths = write_compare(result, tmp_path)
     assert [p.name for p in paths] == ["compare.json", "compare.md", "compare.png"]
     table = compare_markdown(result)
-    assert sum(line.startswith("| ") for line in table.splitlines()) == 1 + len(result.rows)
+    shaped = sum(bool(r.get("shaper_designs")) for r in result.rows)
+    assert shaped == 1  # pd_strain+zv: the shaper designs' table, its header and one row
+    assert sum(line.startswith("| ") for line in table.splitlines()) == 1 + len(result.rows) + 1 + shaped
+    assert "| law | loop: f [Hz] | loop: damping | loop: tip residual [mm] | residual: f [Hz]" in table
     assert "P(check fails)" in table
 
 
@@ -101,3 +104,19 @@ def test_the_criteria_given_hold_for_the_nominal_check_too():
     strict = run_compare(BASE, items, duration=2.0, linear=LinearVerdicts(min_phase_margin_deg=60.0))
     assert loose.rows[0]["check_passed"] and not strict.rows[0]["check_passed"]
     assert strict.rows[0]["sampled_pm_deg"] == loose.rows[0]["sampled_pm_deg"]
+
+
+def test_a_shaped_law_shows_the_tip_residual_of_both_shaper_designs(result):
+    """pd_strain+zv: its own design (the base's shaper_mode, "loop") is its row's run; the other
+    (the tip's ringing, 2.5 Hz) is run on its own, and its figure is that run's."""
+    (item,) = [i for i in result.items if i.label == "pd_strain+zv"]
+    (row,) = [r for r in result.rows if r["label"] == "pd_strain+zv"]
+    designs = row["shaper_designs"]
+    assert designs["loop"]["frequency_hz"] == item.params.trajectory.shaper_frequency_hz
+    assert designs["loop"]["tip_residual_vibration_m"] == row["tip_residual_vibration_m"]
+    assert designs["residual"]["frequency_hz"] == pytest.approx(2.5, abs=1e-4)
+    params = item.designs["residual"][0]
+    (m,) = run_law(params, duration=6.0, truncation=False).metrics["controllers"].values()
+    assert designs["residual"]["tip_residual_vibration_m"] == max(m["tip_residual_vibration_m"])
+    assert designs["residual"]["tip_residual_vibration_m"] != row["tip_residual_vibration_m"]
+    assert not [r for r in result.rows if r["label"] == "pd_strain" and "shaper_designs" in r]

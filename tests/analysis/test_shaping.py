@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from flexdesign.analysis.shaping import resolve_shaper, shaper_mode
+from flexdesign.analysis.shaping import residual_mode, resolve_shaper, shaper_designs, shaper_mode
+from flexdesign.errors import ParameterError
 from flexdesign.params import load_params
 from flexdesign.plots import shaper_sensitivity_plot
 from flexdesign.shaping import sensitivity
@@ -46,3 +47,36 @@ def test_resolve_fills_only_what_is_unset():
     assert len(info["amplitudes"]) == 2 and math.isclose(sum(info["amplitudes"]), 1.0)
     same, info = resolve_shaper(resolved)
     assert same is resolved and info["source"] == "configured"
+
+
+def test_the_residual_mode_is_the_clamped_hub_mode_the_tip_rings_at():
+    """In every dwell of the nominal run the hub sticks, and the tip rings at the clamped-hub
+    mode (2.500 Hz, zeta 0.0100): the residual design's mode, not the loop's pole."""
+    p = CHECKED.with_overrides({"trajectory": {"shaper": "zv", "shaper_mode": "residual"}})
+    mode = residual_mode(p)
+    assert mode.frequency_hz == pytest.approx(2.5, abs=1e-4)
+    assert mode.damping == pytest.approx(0.01, abs=1e-4)
+    assert mode.dwells == mode.stuck == 10 and mode.unexplained < 1e-3
+    resolved, info = resolve_shaper(p)
+    assert resolved.trajectory.shaper_frequency_hz == mode.frequency_hz
+    assert info["source"].startswith("tip's ringing in the dwells of the nominal run (2.500 Hz")
+    # the loop's pole is another mode (the sliding loop's, 2.40 Hz, damping 0.10)
+    loop = shaper_mode(p)
+    assert abs(loop.frequency_hz - 2.5) > 0.05 and loop.damping > 5 * mode.damping
+
+
+def test_both_designs_and_what_is_missing():
+    """pd_strain's loop pole is damped 0.51: no EI shaper exists for it, the residual one does."""
+    p = CHECKED.with_overrides({"controller": {"law": "pd_strain"}, "trajectory": {"shaper": "ei"}})
+    designs = shaper_designs(p)
+    assert designs["loop"][0] is None and "no EI shaper for damping 0.51" in designs["loop"][1]["error"]
+    resolved, info = designs["residual"]
+    assert resolved.trajectory.shaper_frequency_hz == pytest.approx(2.5, abs=1e-4)
+    assert info["kind"] == "ei" and len(info["amplitudes"]) == 3
+    assert shaper_designs(p.with_overrides({"trajectory": {"shaper": "none"}})) == {}
+
+
+def test_an_unknown_design_mode_is_refused():
+    with pytest.raises(ParameterError, match="trajectory.shaper_mode: must be one of loop, "
+                                             "residual, got 'pole'"):
+        CHECKED.with_overrides({"trajectory": {"shaper_mode": "pole"}})
