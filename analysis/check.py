@@ -78,8 +78,9 @@ from flexdesign.schema import CHECK_CRITERIA, MAX_MODES, FieldInfo, check
 from .crossovers import eigenvalues
 from .errors import AnalysisInputError
 from .lag import loop_lag_margin
-from .linearize import POINTS
+from .linearize import POINTS, LinearModel, linearise
 from .margins import LoopAnalysis, Margins, Stability, analyse_point, eigen_margins, stability
+from .operating_points import jacobian_problems, point_lines, point_problems
 from .poles import PoleNames
 from .truncation import loop_family
 
@@ -349,6 +350,13 @@ class CheckResult:
         Why the lag margin is not converged ('' when it is).
     convergence_failure : str
         Why the figures did not converge by the cap ('' when they did, or for a fixed-N check).
+    point_failures : tuple of str
+        Why an operating point is not where the law operates (a voltage out of bounds, a state
+        that is not finite, a dwell that is not an equilibrium, a Jacobian that is not finite:
+        :mod:`flexdesign.analysis.operating_points`); empty when the points are consistent.  A
+        point's Jacobian that is not finite leaves nothing to analyse: ``verdicts`` is then empty.
+    point_lines : tuple of str
+        What the summary says of the points, and what the check cannot see.
     """
 
     passed: bool
@@ -364,12 +372,16 @@ class CheckResult:
     lag_margin_converged: bool | None = None
     lag_margin_note: str = ""
     convergence_failure: str = ""
+    point_failures: tuple[str, ...] = ()
+    point_lines: tuple[str, ...] = ()
 
     @property
     def failures(self) -> tuple[str, ...]:
-        """One readable reason per failure: the convergence failure first, if any, then those of
-        the loops at ``modes_used`` (formed when read: an instability names its pole)."""
-        head = (self.convergence_failure,) if self.convergence_failure else ()
+        """One readable reason per failure: the operating points' first, then the convergence
+        failure, if any, then those of the loops at ``modes_used`` (formed when read: an
+        instability names its pole)."""
+        head = self.point_failures + ((self.convergence_failure,) if self.convergence_failure
+                                      else ())
         return head + tuple(f for v in self.verdicts for f in v.failures)
 
     @property
@@ -400,7 +412,9 @@ class CheckResult:
         lines = [f"stability check (phase margin >= {self.min_phase_margin_deg:g} deg, "
                  f"gain margin >= {self.min_gain_margin_db:g} dB, sampled loop with "
                  f"{self.delay_samples}-sample computation delay)"]
-        if self.converged is None:
+        if not self.verdicts:
+            lines.append("no loop analysed: an operating point has no linearisation")
+        elif self.converged is None:
             lines.append(f"N = {self.modes_used} assumed modes (fixed; no convergence study)")
         elif self.converged:
             lines.append(f"N = {self.modes_used} assumed modes: converged (N = {self.modes_used + 1} "
@@ -411,6 +425,7 @@ class CheckResult:
         for v in self.verdicts:
             lines.append(f"  {v.point:14s} {v.loop:10s} {'stable' if v.stable else 'UNSTABLE':8s} "
                          + _figures(v) + f"  {'ok' if not v.failures else 'FAIL'}")
+        lines += self.point_lines
         if self.lag_margin_s is not None:
             lines.append(f"lag margin {1e3 * self.lag_margin_s:.3g} ms: the largest first-order "
                          "lag at the plant input (drive) with which every loop still passes")
@@ -533,21 +548,25 @@ def _with_lag_margin(v: LoopVerdict, model, margins, *, min_pm: float, min_gm: f
         crossovers=tuple(margins.gain_crossovers_rad_s) + tuple(margins.phase_crossovers_rad_s)))
 
 
-def _sweep_rows(params: ParameterSet, top: int, **kw) -> Callable[[int], ConvergenceRow]:
-    """Rows by :func:`_row` (the reference; ``top`` is not used)."""
+def _sweep_rows(params: ParameterSet, top: int, *, models=None,
+                **kw) -> Callable[[int], ConvergenceRow]:
+    """Rows by :func:`_row` (the reference; ``top`` and ``models`` are not used)."""
     return lambda modes: _row(params, modes, **kw)
 
 
 def _eigen_rows(params: ParameterSet, top: int, *, min_pm: float, min_gm: float,
                 delay_samples: int, sampled: bool, controller: str, design=None,
-                lag_margin: bool = False
+                lag_margin: bool = False, models: Mapping[str, LinearModel] | None = None
                 ) -> Callable[[int], ConvergenceRow]:
     """Rows from one linearisation per point at ``top`` modes, truncated to each N
     (:mod:`flexdesign.analysis.truncation`), with the margins by eigenvalue problems
     (:func:`flexdesign.analysis.margins.eigen_margins`): what the check runs.  The lag
-    margins search the truncated model (:meth:`~flexdesign.analysis.truncation.LoopFamily.linear_model`)."""
+    margins search the truncated model (:meth:`~flexdesign.analysis.truncation.LoopFamily.linear_model`);
+    ``models``: the linearisations at ``top`` by point, made already."""
+    models = models or {}
     families = [(point, loop_family(params, point=point, top_modes=top, controller=controller,
-                                    delay_samples=delay_samples, sampled=sampled, design=design))
+                                    delay_samples=delay_samples, sampled=sampled, design=design,
+                                    model=models.get(point)))
                 for point in POINTS]
     desc = _sampled_loop(params, delay_samples)
     # the loops of a row in the order of its verdicts: per point, continuous then sampled
@@ -721,13 +740,24 @@ def check_stability(params: ParameterSet, *,
     if modes is not None:
         n = check("modes", _MODES, modes, error=AnalysisInputError)
         cap = max(n, _criterion("max_modes", max_modes))
-        row = _ROWS(params, cap, **kw)(n)
-        return CheckResult(passed=row.passed, verdicts=tuple(row.verdicts),
+    else:
+        n = None
+        cap = max(_criterion("max_modes", max_modes), params.link.modes + 2)
+    # the points first: margins of a point where the law does not operate mean nothing
+    models = {point: linearise(params, point=point, controller=controller, modes=cap,
+                               design=design, closed_loop=False) for point in POINTS}
+    points = point_problems(models.values())
+    common |= dict(point_failures=points, point_lines=tuple(point_lines(models.values())))
+    if any(jacobian_problems(m) for m in models.values()):  # nothing to analyse
+        return CheckResult(passed=False, verdicts=(), modes_used=n or params.link.modes,
+                           max_modes=cap, **common)
+    row_of = _ROWS(params, cap, models=models, **kw)
+    if n is not None:
+        row = row_of(n)
+        return CheckResult(passed=row.passed and not points, verdicts=tuple(row.verdicts),
                            modes_used=n, converged=None, convergence=(row,), max_modes=cap,
                            **common)
     start = params.link.modes
-    cap = max(_criterion("max_modes", max_modes), start + 2)
-    row_of = _ROWS(params, cap, **kw)
     rows = [row_of(n) for n in range(start, start + 3)]
     problem = _window_problem(rows, tolerances)
     while problem and rows[-1].modes < cap:
@@ -736,7 +766,7 @@ def check_stability(params: ParameterSet, *,
     if problem is None:
         used = rows[-3]
         lag = _window_problem(rows, tolerances, _LAG_FIGURE) if lag_margin else None
-        return CheckResult(passed=used.passed, verdicts=tuple(used.verdicts),
+        return CheckResult(passed=used.passed and not points, verdicts=tuple(used.verdicts),
                            modes_used=used.modes, converged=True, convergence=tuple(rows),
                            max_modes=cap, lag_margin_converged=(lag is None) if lag_margin
                            else None, lag_margin_note=lag or "", **common)

@@ -151,6 +151,12 @@ class OperatingPoint:
     controller_voltage : float
         Voltage the controller outputs at the point, V; equal to ``voltage`` up to the smoothing of
         sgn (a consistency check of the point).
+    controller_rate : tuple of float
+        How the law's state moves at the point (order of its state table): dx/dt of a
+        continuous-time law, x[k+1] - x[k] of a discrete-time one; zero where the point is an
+        equilibrium of the law (:mod:`flexdesign.analysis.operating_points` checks it).
+    controller_states : tuple of str
+        Names of the law's states (of ``controller_state``, the frozen ones included).
     """
 
     name: str
@@ -165,6 +171,8 @@ class OperatingPoint:
     plant_state: tuple[float, ...]
     voltage: float
     controller_voltage: float
+    controller_rate: tuple[float, ...] = ()
+    controller_states: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -294,6 +302,7 @@ class _Functions:
     bristles: ca.Function   # (x, p) -> (derivative of the extra states, its Jacobian in them)
     law: object             # the control law (flexdesign.controllers.Law)
     plant: object = None    # the plant structure (flexdesign.plant.Plant)
+    controller_rate: ca.Function | None = None  # (t, x, u, p) -> dx/dt (x[k+1] discrete)
 
 
 #: Model functions by structure (:func:`_structure`); every number is a parameter of them.
@@ -334,7 +343,8 @@ def _build_functions(params: ParameterSet, modes: int | None, controller: str | 
     hold = ca.Function("hold", [ps.x, ps.u, ps.p], [acc, ca.jacobian(acc, ps.u[0])])
     extra = ps.ode[2 * n + 2:nm]
     bristles = ca.Function("bristles", [ps.x, ps.p], [extra, ca.jacobian(extra, ps.x[2 * n + 2:nm])])
-    return _Functions(n, ps, cs, pj, cj, hold, bristles, law_for(params, controller), plant)
+    rate = ca.Function("controller_rate", [cs.t, cs.x, cs.u, cs.p], [cs.ode])
+    return _Functions(n, ps, cs, pj, cj, hold, bristles, law_for(params, controller), plant, rate)
 
 
 #: The last result of each function memoised by :func:`_last_of` (a few functions: one entry each).
@@ -493,11 +503,15 @@ def _operating_point(f: _Functions, pp: np.ndarray, pc: np.ndarray, params: Para
     xc = np.array([float(state.get(v, 0.0)) for v in names])
     m = np.array([th, thd, 0.0, 0.0, th, thd, thdd])
     uc = float(f.controller_jac(t, xc, m, pc)[0][0])
+    rate = np.asarray(f.controller_rate(t, xc, m, pc), dtype=float).ravel()
+    if f.controller_system.period:  # a discrete-time law: the change over one sample
+        rate = rate - xc
     return OperatingPoint(name=name, description=desc, time=float(t), theta_d=th, theta_d_dot=thd,
                           theta_d_ddot=thdd, friction=friction, estimates=tuple(est.items()),
                           controller_state=tuple(xc),
                           plant_state=tuple(float(v) for v in x), voltage=float(u0),
-                          controller_voltage=uc)
+                          controller_voltage=uc, controller_rate=tuple(float(v) for v in rate),
+                          controller_states=tuple(names))
 
 
 def _friction_vector(f: _Functions, pp: np.ndarray, friction: str) -> np.ndarray:

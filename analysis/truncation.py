@@ -276,7 +276,8 @@ def _matrices(sys) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
 
 def loop_family(params: ParameterSet, *, point: str, top_modes: int, controller: str | None = None,
                 delay_samples: int = 1, sampled: bool = True,
-                design: Mapping[str, float] | None = None) -> LoopFamily:
+                design: Mapping[str, float] | None = None,
+                model: LinearModel | None = None) -> LoopFamily:
     """Linearise ``point`` once at ``top_modes`` assumed modes (and discretise it), for
     :meth:`LoopFamily.loops` of every N <= ``top_modes``.
 
@@ -296,8 +297,11 @@ def loop_family(params: ParameterSet, *, point: str, top_modes: int, controller:
         Also the sampled-data loop.
     design : mapping, optional
         Designed values held fixed (:func:`flexdesign.analysis.linearize.linearise`).
+    model : LinearModel, optional
+        That linearisation, made already (the check's, whose points it checks first).
     """
-    model = linearise(params, point=point, controller=controller, modes=top_modes, design=design,
-                      closed_loop=False)
+    if model is None:
+        model = linearise(params, point=point, controller=controller, modes=top_modes,
+                          design=design, closed_loop=False)
     return LoopFamily(model=model, sampled=discretise(model, delay_samples=delay_samples,
                                                       closed_loop=False) if sampled else None)

@@ -11,6 +11,9 @@
 - :func:`structure_key` / :func:`parameter_values` - what fixes the expressions, and the value of
   every parameter symbol for a parameter set: loops of equal structure are built once and serve
   any values.
+- :func:`loop_names` / :func:`loop_law` - every name of the loop's tables (plant, drive, sensors,
+  trajectory, shaper, the loop's signals and inputs), over every structure: the names a law must
+  not take, derived from the tables; the law of a parameter set, refused when it takes one.
 - :func:`plant_jacobians` / :func:`dwell_model` / :func:`design_context` - the plant's Jacobians
   (built once per plant structure; the linearisation of :mod:`flexdesign.analysis.linearize` uses
   them), the plant linearised at the dwell, and the :class:`~flexdesign.controllers.DesignContext`
@@ -43,7 +46,7 @@ closed loop).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from math import pi
 from typing import Any
@@ -51,14 +54,15 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .cache import LruCache
-from .controllers import DesignContext, Inputs, Law, Outputs, law_config, law_for
-from .controllers.base import DesignModel, column
+from .cache import LruCache, memoize
+from .controllers import DesignContext, Inputs, Law, LawError, Outputs, law_config, law_for
+from .controllers.base import RESERVED, DesignModel, column
 from .errors import ParameterError
 from .inputsignals import FileReference, VoltageSignal, file_reference
-from .params import ParameterSet, TrajectoryParams, field_info
+from .params import ParameterSet, TrajectoryParams, field_info, load_preset
 from .plant import Plant, build_plant
 from .sampling import controller_sample, loop_sample
+from .schema import MAX_MODES
 from .sensors import (
     RNG_STATES,
     measure,
@@ -88,6 +92,8 @@ __all__ = [
     "REFERENCE_INPUTS",
     "VOLTAGE_INPUT",
     "loop_signals",
+    "loop_names",
+    "loop_law",
     "sample_input_variables",
     "law_parameter_variables",
     "law_design_report",
@@ -172,6 +178,75 @@ def sample_input_variables(params: ParameterSet, law: Law) -> tuple[Variable, ..
     and a feedback law (the step's inputs are then ``(X, t_k, p)`` alone)."""
     return ((REFERENCE_INPUTS if params.trajectory.kind == "file" else ())
             + ((VOLTAGE_INPUT,) if law.voltage_input else ()))
+
+
+@memoize("closedloop.loop_names", maxsize=1,
+         holds="every name of the loop's tables over every structure, with the table it is in")
+def loop_names() -> Mapping[str, str]:
+    """Every name of the loop's tables, over every structure, with the table it is in: the names
+    a law's parameters, states and signals must not take (they share the namespace of the
+    compiled loop, of its parameter vector and of the FMUs).
+
+    Derived from the tables themselves, at the structure that has them all (N = ``MAX_MODES``,
+    either friction model, a drive with a lag and a limit, a gauge filter and A/D, noisy sensors,
+    ``computation_delay`` up to its maximum, every shaper, a file's reference, a voltage input),
+    and from :data:`flexdesign.controllers.base.RESERVED`, the names of the law's interface.
+    """
+    base = load_preset()
+    delay = field_info(type(base.sensors), "computation_delay").max_count
+    out: dict[str, str] = {}
+
+    def add(what: str, table) -> None:
+        for v in table:
+            out.setdefault(v.name, what)
+
+    for model in ("static", "lugre"):
+        params = base.with_overrides({"friction": {"model": model},
+                                      "drive": {"tau_e": 1e-3, "u_max": 10.0},
+                                      "sensors": {"gauge_filter_hz": 100.0, "gauge_adc_bits": 12}})
+        plant = build_plant(params, modes=MAX_MODES)
+        add("a plant state", plant.state_variables())
+        add("a plant parameter", plant.parameter_variables())
+        add("a sensor parameter", sensor_parameter_variables(params))
+    add("a sensor state", sensor_state_variables() + rng_state_variables())
+    add("a state of the computation delay", (Variable(f"x_u_delay_{j + 1}", "V", "")
+                                              for j in range(delay)))
+    for shaper in ("none", *IMPULSES):
+        add("a trajectory or shaper parameter", _trajectory_variables(
+            replace(base.trajectory, shaper=shaper), strict=False))
+    add("a signal of the loop", COMMON_SIGNALS + MEASURED_SIGNALS + MEASURED)
+    add("an input of the loop", REFERENCE_INPUTS + (VOLTAGE_INPUT,) + CONTROLLER_INPUTS + (
+        Variable("u", "V", ""), Variable("tau_d", "V", ""), Variable("w0pp_dot", "1/(m.s)", "")))
+    add("a name of the law interface or of the FMUs", (Variable(n, "", "") for n in RESERVED))
+    return out
+
+
+def loop_law(params: ParameterSet, controller: str | None = None) -> Law:
+    """The law of a loop (:func:`flexdesign.controllers.law_for`), refused when one of its names
+    is a name of the loop's tables (:func:`loop_names`).
+
+    Raises
+    ------
+    LawError
+        A parameter, state or signal of the law takes a name of the loop; the message names the
+        law's file, the law, the name and the table it is in.
+    """
+    law = law_for(params, controller)
+    config = law_config(params)
+    names = {}
+    for kind, table in (("parameter", (q.symbol for q in law.parameter_table(config))),
+                        ("state", (st.name for st in law.state_table(config))),
+                        ("signal", (sig.name for sig in law.signals))):
+        names |= {n: kind for n in table}
+    taken = loop_names()
+    clash = [n for n in names if n in taken]
+    if clash:
+        spec = params.controller.law if controller is None else controller
+        source = spec.rpartition(":")[0] if ":" in spec else ""
+        raise LawError(f"{source + ': ' if source else ''}law {law.name!r}: {names[clash[0]]} "
+                       f"name {clash[0]!r} clashes with {taken[clash[0]]} (a name of the loop's "
+                       "tables: rename it)")
+    return law
 
 
 def _symbols(table: tuple[Variable, ...]) -> tuple[ca.SX, dict[str, ca.SX]]:
@@ -356,7 +431,7 @@ def controller_system(params: ParameterSet, *, controller: str | None = None,
     ``ode`` is the update x[k+1].  ``modes``/``plant`` give the plant the law's design step sees.
     """
     plant = plant or build_plant(params, modes=modes)
-    law = law_for(params, controller)
+    law = loop_law(params, controller)
     states = law_state_variables(params, law)
     xc, _ = _symbols(states)
     u, m = _symbols(CONTROLLER_INPUTS)
@@ -448,7 +523,7 @@ def law_design_report(params: ParameterSet, *, controller: str | None = None) ->
     """What the law reports about its design for a parameter set
     (:meth:`~flexdesign.controllers.Law.design_report`; empty for a law without one), with the
     plant at ``params.link.modes``."""
-    law = law_for(params, controller)
+    law = loop_law(params, controller)
     return dict(law.design_report(design_context(params), law_config(params)))
 
 
@@ -520,7 +595,7 @@ def closed_loop_system(params: ParameterSet, *, controller: str | None = None,
         signal without ``voltage``.
     """
     plant = plant or build_plant(params, modes=modes)
-    law = law_for(params, controller)
+    law = loop_law(params, controller)
     if law.time != "continuous":
         raise ParameterError(f"controller: law {law.name!r} is discrete-time; it has no "
                              "continuous-time closed loop (use the sampled loop)")
@@ -739,7 +814,7 @@ def parameter_values(params: ParameterSet, *, modes: int | None = None,
     one of a study (:func:`flexdesign.design.nominal_design`).
     """
     plant = build_plant(params, modes=modes)
-    _, _, p_table = _loop_tables(params, plant, law_for(params, controller), strict=False,
+    _, _, p_table = _loop_tables(params, plant, loop_law(params, controller), strict=False,
                                  design=design)
     return {v.name: float(v.value) for v in p_table + sensor_parameter_variables(params)}
 
@@ -777,7 +852,7 @@ def sampled_loop(params: ParameterSet, *, controller: str | None = None,
         (:func:`law_parameter_variables`); they are values of the tables, the loop is the same.
     """
     plant = plant or build_plant(params, modes=modes)
-    law = law_for(params, controller)
+    law = loop_law(params, controller)
     ideal = params.sensors.ideal if ideal is None else bool(ideal)
     n_sub = default_substeps(params, plant) if substeps is None else int(substeps)
     if n_sub < 1:

@@ -14,6 +14,8 @@ __all__ = [
     "MIN_GAIN_MARGIN_DB",
     "DELAY_SAMPLES",
     "MAX_CHECK_MODES",
+    "POINT_VOLTAGE_BOUND_V",
+    "POINT_EQUILIBRIUM_TOLERANCE",
     "TUNE_MIN_POPULATION",
     "OUT_DIR",
     "FMI_VERSION",
@@ -58,6 +60,14 @@ DELAY_SAMPLES = 1
 #: Cap of the check's convergence study in the number of assumed modes (the model allows up to
 #: :data:`flexdesign.params.MAX_MODES`).
 MAX_CHECK_MODES = 8
+#: Plausibility bound of the law's voltage at an operating point of the check when the drive has
+#: no limit (``drive.u_max = inf``), V: about 150 times the preset's Coulomb friction torque
+#: (5.47 V); a voltage beyond it is a fault of the law, not an operating point.
+POINT_VOLTAGE_BOUND_V = 1000.0
+#: Relative tolerance of the check's dwell as an equilibrium of the loop: the law's voltage there
+#: within this fraction of the holding voltage (at least of 1 V), and each law state's change over
+#: one sample within this fraction of its value (at least of 1 in its unit).
+POINT_EQUILIBRIUM_TOLERANCE = 1e-9
 #: Smallest CMA-ES population of a tuning spec (CMA-ES needs two candidates per generation to rank
 #: them); a tuning budget is at least the spec's population, one generation.
 TUNE_MIN_POPULATION = 2

@@ -116,19 +116,16 @@ INPUTS: tuple[tuple[str, str, str], ...] = (
      "flexdesign run --voltage; 0 otherwise)"),
 )
 
-#: Names a law's parameters, states and signals must not take (plant, sensors, trajectory and the
-#: loop's own signals share the namespace of the compiled loop and of the FMUs).
-RESERVED: frozenset[str] = frozenset({
-    "theta", "theta_dot", "theta_d", "theta_d_dot", "theta_d_ddot", "e", "u", "u_applied", "u_in",
-    "theta_m", "w0pp_m", "w0pp",
-    "w0pp_dot", "w_tip", "friction", "t", "time", "tau_d", "p", "x", "z", "J_h", "EI", "rho", "l",
-    "F_C", "F_SC", "F_V", "theta_dot_s", "J_p", "zeta", "u_max", "v_stick", "t_stick", "sigma_0",
-    "sigma_1", "t_m", "t_f", "R", "encoder_resolution", "strain_noise_std", "velocity_cutoff",
-    "noise_seed", "stick_band_upper", "stick_band_lower", "period", "tau_e", "gauge_filter_hz",
-    "gauge_adc_step", "gauge_adc_range", "u_limited",
-})
-_RESERVED_PREFIXES = ("zeta_", "modal_", "x_theta", "x_q_", "x_z", "x_rng_", "x_u_delay_",
-                      "x_u_drive", "x_w0pp_")
+#: Names of the law's interface a law's parameters, states and signals must not take, checked when
+#: the law is loaded: the signals it reads (:data:`INPUTS`), the sampling period ``p["period"]``,
+#: the applied voltage its anti-windup sees (``u_limited``), and the names the FMUs add to the
+#: loop's (the independent variable, the held voltage, the friction switch's event indicators:
+#: :mod:`flexdesign.fmu.model`).  The names of the loop's own tables (plant, drive, sensors,
+#: trajectory, shaper, signals) are derived from the tables by
+#: :func:`flexdesign.closedloop.loop_names`, and refused when the law enters a loop
+#: (:func:`flexdesign.closedloop.loop_law`).
+RESERVED: frozenset[str] = frozenset({n for n, _, _ in INPUTS} | {
+    "period", "u_limited", "time", "u_applied", "u_hold", "stick_band_upper", "stick_band_lower"})
 
 
 @dataclass(frozen=True)
@@ -480,9 +477,9 @@ def _check_name(law: Any, kind: str, name: Any, source: str) -> None:
     if not isinstance(name, str) or not _NAME.match(name):
         raise _fail(law, f"{kind} name {name!r} is not a valid identifier (a letter, then "
                          "letters, digits and _)", source)
-    if name in RESERVED or name.startswith(_RESERVED_PREFIXES):
-        raise _fail(law, f"{kind} name {name!r} clashes with a plant, sensor or loop signal",
-                    source)
+    if name in RESERVED:
+        raise _fail(law, f"{kind} name {name!r} clashes with a name of the law interface "
+                         "(an input, the period) or of the FMUs", source)
 
 
 def _check_parameters(law: Any, source: str) -> dict[str, Any]:
@@ -605,16 +602,33 @@ def check_law(law: Any, *, source: str = "") -> None:
             raise _fail(law, f"frozen {label!r}: {state!r} is not a state", source)
     _check_estimates(law, source)
     _check_table(law, config, names, source)
-    x = ca.SX.sym("x", len(states))
+    first = _trace(law, config, len(states), source)
+    again = _trace(law, config, len(states), source, again=True)
+    if first.serialize() != again.serialize():
+        raise _fail(law, "its equations traced twice with fresh symbols give two different "
+                         "expressions: the law keeps Python state between traces (a counter, a "
+                         "cache, a gain changed in equations); the compiled loop, the check and "
+                         "the FMUs each trace it, so they would run different laws. Compute every "
+                         "expression from x, y and p alone", source)
+
+
+def _trace(law: Law, config: Mapping[str, Any], n_states: int, source: str, *,
+           again: bool = False) -> ca.Function:
+    """The law's equations (and its anti-windup) built once with fresh symbols and checked, as a
+    Function of the state, the inputs, the parameters and the applied voltage (for comparing two
+    traces).  ``again``: the second trace, whose message names symbols of an earlier one."""
+    x = ca.SX.sym("x", n_states)
     y = Inputs(*(ca.SX.sym(n) for n, _, _ in INPUTS))
     p = parameter_symbols(law, config)
+    applied = ca.SX.sym("u_limited")
     try:
         out = law.equations(x, y, p)
     except Exception as exc:  # noqa: BLE001 - a user's code: report what it raised
         raise _fail(law, f"equations raised {type(exc).__name__}: {exc}", source) from None
     check_outputs(law, out, x, y, p, source=source)
+    results = [column(out.u), column(out.next),
+               *(ca.SX(out.signals[s.name]) for s in law.signals)]
     if type(law).limited is not Law.limited:
-        applied = ca.SX.sym("u_limited")
         try:
             lim = law.limited(x, y, p, out, applied)
         except Exception as exc:  # noqa: BLE001 - a user's code: report what it raised
@@ -630,6 +644,18 @@ def check_law(law: Any, *, source: str = "") -> None:
                         source)
         check_outputs(law, Outputs(u=out.u, next=nxt, signals=out.signals), x, y, p,
                       source=source, known=(applied,))
+        results.append(nxt)
+    symbols = [x, *(getattr(y, n) for n, _, _ in INPUTS),
+               *{id(v): v for v in p.values() if isinstance(v, ca.SX)}.values(), applied]
+    trace = ca.Function("trace", symbols, results, {"allow_free": True})
+    if trace.has_free():
+        names = sorted({v.name() for v in trace.free_sx()})
+        raise _fail(law, f"its equations use CasADi symbols {names} that are not those of this "
+                         "trace" + (" (symbols kept from an earlier trace, e.g. in self or at "
+                                    "module level)" if again else "")
+                    + ": build every expression from the x, y and p that equations receives",
+                    source)
+    return trace
 
 
 def _check_estimates(law: Law, source: str) -> None:

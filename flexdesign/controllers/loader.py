@@ -10,8 +10,10 @@
 A user's file is imported only from the path its config names.  Every law is checked once on
 loading (:func:`flexdesign.controllers.base.check_law`); anything wrong -- a syntax error, a
 missing class or method, wrong dimensions, a non-finite default, a parameter without a unit, a name
-that clashes with a plant signal -- raises :class:`~flexdesign.controllers.base.LawError` naming
-the file, the law and the problem.
+of the law interface (an input), equations that differ between two traces -- raises
+:class:`~flexdesign.controllers.base.LawError` naming the file, the law and the problem.  A name
+of the loop's tables (a plant state, a shaper's impulse) is refused when the law enters a loop
+(:func:`flexdesign.closedloop.loop_law`).
 """
 
 from __future__ import annotations

@@ -74,9 +74,7 @@ def test_a_law_file_is_found_relative_to_its_config_and_runs(tmp_path):
     (('Parameter("K_d", "V.s/rad",', 'Parameter("K_d", "",'),
      r"law 'my_law': parameter 'K_d' has no unit"),
     (('Parameter("K_d", "V.s/rad",', 'Parameter("theta", "V.s/rad",'),
-     r"law 'my_law': parameter name 'theta' clashes with a plant, sensor or loop signal"),
-    (('State("x_int"', 'State("x_theta_dot"'),
-     r"state name 'x_theta_dot' clashes with a plant"),
+     r"law 'my_law': parameter name 'theta' clashes with a name of the law interface"),
     (('signals={"u_p": u_p}', "signals={}"), r"signals returned do not match the table "
                                              r"\(missing \['u_p'\]\)"),
     (("return Outputs(u=u_p - p[\"K_d\"] * y.theta_dot,", "return Outputs(u=ca.vertcat(u_p, u_p),"),
