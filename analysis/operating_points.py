@@ -129,6 +129,6 @@ def point_lines(models: Iterable[LinearModel]) -> list[str]:
     parts = []
     for model in models:
         op = model.point
-        parts.append(f"{op.name} (t = {op.time:g} s) u = {op.controller_voltage:.4g} V "
+        parts.append(f"{op.name} (t = {op.time:g} s) u = {op.controller_voltage + 0.0:.4g} V "
                      f"(holding {op.voltage:.4g} V)")
     return ["operating points: " + "; ".join(parts), NOT_SEEN]

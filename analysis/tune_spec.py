@@ -65,7 +65,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from flexdesign.controllers import get_law, law_for
+from flexdesign.controllers import get_law, law_config, law_for
+from flexdesign.controllers.base import unused_parameters
 from flexdesign.defaults import DELAY_SAMPLES, DURATION_S, MAX_CHECK_MODES, TUNE_MIN_POPULATION
 from flexdesign.errors import CalibrationError, ParameterError
 from flexdesign.metrics import METRICS, tunable_names
@@ -412,6 +413,8 @@ def _variables(base: ParameterSet, data: Any, source: str) -> tuple[DesignVariab
         raise _fail(source, "variables", "needs at least one design variable "
                                          "([variables.controller.<key>])")
     out: list[DesignVariable] = []
+    law = law_for(base)
+    unused = {f"controller.{k}" for k in unused_parameters(law, law_config(base))}
 
     def walk(table: Mapping[str, Any], keys: Mapping[str, Any], prefix: str) -> None:
         names = list(keys)
@@ -424,6 +427,10 @@ def _variables(base: ParameterSet, data: Any, source: str) -> tuple[DesignVariab
                 if not isinstance(opts, Mapping):
                     raise _fail(source, f"variables.{key}", "is a table of keys")
                 walk(opts, value, key)
+            elif key in unused:
+                raise _fail(source, f"variables.{key}", f"law {law.name!r} does not use it in its "
+                                                         "equations: a dead dimension of the "
+                                                         "search (remove it)")
             else:
                 out.append(_variable(base, key, opts, value, source))
 
@@ -618,6 +625,9 @@ def default_tune_spec(base: ParameterSet) -> TuneSpec:
 
     For a law other than the paper's (and its baselines), the design variables are the law's
     tunable parameters over their ``tune`` ranges (:class:`flexdesign.controllers.Parameter`);
+    a parameter the law's equations do not use is not searched (a dead dimension:
+    :func:`flexdesign.controllers.base.unused_parameters`; the paper's baselines leave out the
+    friction adaptation they do not have);
     objective, constraints and scenarios are the built-in spec's, as the law's
     :meth:`~flexdesign.controllers.Law.tune_spec` changes them (``pd_strain``: an absolute limit
     on the voltage noise).
@@ -626,11 +636,19 @@ def default_tune_spec(base: ParameterSet) -> TuneSpec:
     data = tomllib.loads(text)
     law = law_for(base)
     source = "built-in tune spec"
-    if not law.same_table(get_law("adaptive")):
+    unused = unused_parameters(law, law_config(base))  # dead dimensions: not searched
+    if law.same_table(get_law("adaptive")):  # the baselines: the spec's variables they use
+        for key in unused:
+            *path, name = key.split(".")
+            table = data["variables"]["controller"]
+            for part in path:
+                table = table.get(part, {})
+            table.pop(name, None)
+    else:
         source += f" for law {law.name!r}"
         variables: dict[str, Any] = {}
         for par in law.parameters:
-            if par.tune is None:
+            if par.tune is None or par.key in unused:
                 continue
             *path, name = par.key.split(".")
             table = variables

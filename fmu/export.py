@@ -41,6 +41,7 @@ from flexdesign.fmu.model import (
     TIME_NAME,
     FmuModel,
     continuous_system,
+    law_numbers,
     loop_state_peaks,
     sampled_closed_loop,
     sampled_controller,
@@ -146,7 +147,7 @@ def kind_model(kind: str, params: Any, *, timing: str = FMU_TIMING) -> tuple[Fmu
     model = continuous_system(system, step=period, substep=period / loop_substeps,
                               metadata={"kind": kind, "timing": "continuous"},
                               plant=closedloop.build_plant(params) if kind == "closed-loop"
-                              else None)
+                              else None, keep=law_numbers(closedloop.law_for(params)))
     return with_nominals(model, loop_state_peaks(closedloop.sampled_loop(params))), system
 
 

@@ -47,6 +47,7 @@ __all__ = [
     "U_APPLIED",
     "U_HOLD",
     "continuous_system",
+    "law_numbers",
     "loop_state_peaks",
     "sampled_closed_loop",
     "sampled_controller",
@@ -183,8 +184,11 @@ def _finish(identifier: str, description: str, *, x: ca.SX, u: ca.SX, h: ca.SX, 
             t: ca.SX, states, inputs, p_table, yc_table, ode: ca.SX | None, yc: ca.SX | None,
             substep: ca.SX | None, dt: ca.SX, disc: dict[str, Any] | None, period: float,
             sub_length: float, fixed_step: bool, metadata: dict[str, Any],
-            indicators: tuple[ca.SX, tuple[Variable, ...]] | None = None) -> FmuModel:
-    """Restrict p to what the functions use, build the Functions, classify parameters."""
+            indicators: tuple[ca.SX, tuple[Variable, ...]] | None = None,
+            keep: frozenset[str] = frozenset()) -> FmuModel:
+    """Restrict p to what the functions use (and the parameters named in ``keep``: the law's,
+    which stay FMU variables whether its equations use them or not), build the Functions,
+    classify parameters."""
     exprs = [e for e in (ode, yc, substep, indicators and indicators[0]) if e is not None]
     if disc is not None:
         exprs += [disc["m"], disc["z0"], disc["z_next"], disc["h"], disc["yd"]]
@@ -192,8 +196,8 @@ def _finish(identifier: str, description: str, *, x: ca.SX, u: ca.SX, h: ca.SX, 
     in_start = [disc is not None and ca.depends_on(disc["z0"], p[i]) for i in range(p.numel())]
     elsewhere = [any(ca.depends_on(e, p[i]) for e in exprs if disc is None
                      or e is not disc["z0"]) for i in range(p.numel())]
-    keep = [i for i in range(p.numel()) if used[i]]
-    order = [i for i in keep if not p_table[i].derived] + [i for i in keep if p_table[i].derived]
+    kept = [i for i in range(p.numel()) if used[i] or p_table[i].name in keep]
+    order = [i for i in kept if not p_table[i].derived] + [i for i in kept if p_table[i].derived]
     p_new = ca.SX.sym("p", len(order)) if order else ca.SX(0, 1)
     p_sub = ca.vertcat(*(p_new[order.index(i)] if i in order else ca.SX(p_table[i].value)
                          for i in range(p.numel()))) if p.numel() else ca.SX(0, 1)
@@ -313,6 +317,13 @@ def _loop_metadata(loop, kind: str) -> dict[str, Any]:
             "velocity_estimator": loop.estimator, "structure_key": list(loop.key)}
 
 
+def law_numbers(law) -> frozenset[str]:
+    """The law's numbers of the loop by symbol name: parameters of the closed-loop and the
+    controller FMUs even where the law's equations do not use them (the README's promise: every
+    parameter of the law is a variable of the FMU)."""
+    return frozenset(q.symbol for q in law.parameters if q.in_loop)
+
+
 def _controller_tables(loop):
     by_name = {v.name: v for v in loop.signals}
     return tuple(by_name[n] for n in loop.controller_signals)
@@ -358,7 +369,7 @@ def sampled_closed_loop(loop, *, identifier: str = "closed_loop") -> FmuModel:
         substep=parts.substep(x, h, u, p, dt), dt=dt, disc=disc, period=loop.period,
         sub_length=loop.period / loop.substeps, fixed_step=False,
         metadata=_loop_metadata(loop, "closed-loop"),
-        indicators=stick_band(loop.plant, x, loop.parameters, p))
+        indicators=stick_band(loop.plant, x, loop.parameters, p), keep=law_numbers(loop.law))
 
 
 def sampled_plant(loop, *, identifier: str = "plant") -> FmuModel:
@@ -413,12 +424,13 @@ def sampled_controller(loop, *, identifier: str = "controller") -> FmuModel:
         x=ca.SX(0, 1), u=u, h=ca.SX(0, 1), p=p, t=t, states=(), inputs=MEASURED,
         p_table=loop.parameters, yc_table=(), ode=None, yc=None, substep=None, dt=dt, disc=disc,
         period=loop.period, sub_length=loop.period, fixed_step=True,
-        metadata=_loop_metadata(loop, "controller"))
+        metadata=_loop_metadata(loop, "controller"), keep=law_numbers(loop.law))
 
 
 def continuous_system(system: SymbolicSystem, *, identifier: str | None = None,
                       step: float = 1e-3, substep: float | None = None,
-                      metadata: dict[str, Any] | None = None, plant=None) -> FmuModel:
+                      metadata: dict[str, Any] | None = None, plant=None,
+                      keep: frozenset[str] = frozenset()) -> FmuModel:
     """A continuous-time :class:`~flexdesign.system.SymbolicSystem` (no digital part).
 
     Parameters
@@ -436,6 +448,9 @@ def continuous_system(system: SymbolicSystem, *, identifier: str | None = None,
     plant : Plant, optional
         When the state starts with this plant's state: its friction switch becomes the event
         indicators (:func:`stick_band`).
+    keep : frozenset of str
+        Parameters kept as FMU variables even where no expression uses them (the law's,
+        :func:`law_numbers`); the others that none uses are left out.
 
     Raises
     ------
@@ -471,7 +486,7 @@ def continuous_system(system: SymbolicSystem, *, identifier: str | None = None,
                    period=step, sub_length=step / 4 if substep is None else substep,
                    fixed_step=False, metadata=dict(metadata or {"timing": "continuous"}),
                    indicators=None if plant is None else stick_band(plant, x, system.parameters,
-                                                                    p))
+                                                                    p), keep=keep)
 
 
 def with_nominals(model: FmuModel, peaks: dict[str, float]) -> FmuModel:

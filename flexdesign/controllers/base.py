@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
@@ -87,7 +88,9 @@ __all__ = [
     "PointContext",
     "Law",
     "LawError",
+    "UnusedParameterWarning",
     "check_law",
+    "unused_parameters",
     "check_outputs",
     "column",
     "parameter_symbols",
@@ -602,21 +605,38 @@ def check_law(law: Any, *, source: str = "") -> None:
             raise _fail(law, f"frozen {label!r}: {state!r} is not a state", source)
     _check_estimates(law, source)
     _check_table(law, config, names, source)
-    first = _trace(law, config, len(states), source)
-    again = _trace(law, config, len(states), source, again=True)
+    first, unused = _trace(law, config, len(states), source)
+    again, _ = _trace(law, config, len(states), source, again=True)
     if first.serialize() != again.serialize():
         raise _fail(law, "its equations traced twice with fresh symbols give two different "
                          "expressions: the law keeps Python state between traces (a counter, a "
                          "cache, a gain changed in equations); the compiled loop, the check and "
                          "the FMUs each trace it, so they would run different laws. Compute every "
                          "expression from x, y and p alone", source)
+    if unused and source:  # a user's law (the built-in baselines share a table on purpose)
+        warnings.warn(f"{source}: law {law.name!r}: parameter(s) {', '.join(unused)} not used by "
+                      "its equations: they change nothing in the loop (tune does not search "
+                      "them; they stay parameters of the FMUs)", UnusedParameterWarning,
+                      stacklevel=2)
+
+
+class UnusedParameterWarning(UserWarning):
+    """A law declares numbers of the loop that its equations do not use."""
+
+
+def unused_parameters(law: Law, config: Mapping[str, Any]) -> tuple[str, ...]:
+    """The keys of the law's numbers of the loop (:attr:`Parameter.in_loop`, designed ones too)
+    that none of its expressions -- voltage, state update, signals, anti-windup -- depends on,
+    for a configuration (a structural choice may switch a term off)."""
+    return _trace(law, config, len(law.state_table(config)), "")[1]
 
 
 def _trace(law: Law, config: Mapping[str, Any], n_states: int, source: str, *,
            again: bool = False) -> ca.Function:
     """The law's equations (and its anti-windup) built once with fresh symbols and checked, as a
     Function of the state, the inputs, the parameters and the applied voltage (for comparing two
-    traces).  ``again``: the second trace, whose message names symbols of an earlier one."""
+    traces), and the keys of the numbers of the loop the expressions do not depend on.
+    ``again``: the second trace, whose message names symbols of an earlier one."""
     x = ca.SX.sym("x", n_states)
     y = Inputs(*(ca.SX.sym(n) for n, _, _ in INPUTS))
     p = parameter_symbols(law, config)
@@ -645,8 +665,10 @@ def _trace(law: Law, config: Mapping[str, Any], n_states: int, source: str, *,
         check_outputs(law, Outputs(u=out.u, next=nxt, signals=out.signals), x, y, p,
                       source=source, known=(applied,))
         results.append(nxt)
-    symbols = [x, *(getattr(y, n) for n, _, _ in INPUTS),
-               *{id(v): v for v in p.values() if isinstance(v, ca.SX)}.values(), applied]
+    numbers = {id(v): (k, v) for k, v in reversed(p.items()) if isinstance(v, ca.SX)}
+    numbers = dict(reversed(numbers.items()))  # each symbol once, by its first key
+    symbols = [x, *(getattr(y, n) for n, _, _ in INPUTS), *(v for _, v in numbers.values()),
+               applied]
     trace = ca.Function("trace", symbols, results, {"allow_free": True})
     if trace.has_free():
         names = sorted({v.name() for v in trace.free_sx()})
@@ -655,7 +677,8 @@ def _trace(law: Law, config: Mapping[str, Any], n_states: int, source: str, *,
                                     "module level)" if again else "")
                     + ": build every expression from the x, y and p that equations receives",
                     source)
-    return trace
+    every = ca.vertcat(*(ca.vec(r) for r in results))
+    return trace, tuple(k for k, v in numbers.values() if not ca.depends_on(every, v))
 
 
 def _check_estimates(law: Law, source: str) -> None:

@@ -127,3 +127,35 @@ def test_a_state_named_like_a_plant_state_is_refused_when_it_enters_a_loop(tmp_p
     with pytest.raises(ParameterError, match=r"law\.py: law 'drifting_state': state name "
                                              r"'x_theta_dot' clashes with a plant state"):
         sampled_loop(load_params(cfg))
+
+
+# -- item 4: a parameter the equations do not use ---------------------------------------------------
+
+def test_an_unused_parameter_is_warned_about_kept_in_the_fmus_and_not_tuned(tmp_path, capsys):
+    from flexdesign.analysis.tune_spec import default_tune_spec
+    from flexdesign.controllers.base import UnusedParameterWarning
+    from flexdesign.fmu.model import sampled_closed_loop, sampled_controller
+
+    path = tmp_path / "law.py"  # a file of its own: loaded (and warned about) afresh
+    path.write_text((BROKEN / "unused_parameter.py").read_text())
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f'[controller]\nlaw = "{path}:UnusedParameter"\n')
+    with pytest.warns(UnusedParameterWarning, match=r"law\.py: law 'unused_parameter': "
+                                                     r"parameter\(s\) K_i not used by its equations"):
+        params = load_params(cfg)
+    # a dead dimension: not in the default search, refused in a spec
+    assert [v.key for v in default_tune_spec(params).variables] == ["controller.K_p",
+                                                                    "controller.K_d"]
+    spec = tmp_path / "spec.toml"
+    spec.write_text("[variables.controller.K_i]\nlow = 0.1\nhigh = 10.0\n")
+    assert main(["tune", "--config", str(cfg), "--spec", str(spec), "--out",
+                 str(tmp_path / "tune")]) == 2
+    assert "spec.toml: variables.controller.K_i: law 'unused_parameter' does not use it in its " \
+           "equations: a dead dimension of the search" in capsys.readouterr().err
+    assert not (tmp_path / "tune").exists()
+    # every parameter of the law is a parameter of the FMUs that hold the law, and only of those
+    loop = sampled_loop(params, ideal=False)
+    for model in (sampled_closed_loop(loop), sampled_controller(loop)):
+        assert {"K_p", "K_d", "K_i"} <= {v.name for v in model.parameters}
+    from flexdesign.fmu.model import sampled_plant
+    assert "K_i" not in {v.name for v in sampled_plant(loop).parameters}
