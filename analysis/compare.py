@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from flexdesign.controllers import law_for
 from flexdesign.defaults import DURATION_S
 from flexdesign.errors import SimulationDiverged
 from flexdesign.experiment import run_law
@@ -59,7 +60,11 @@ __all__ = ["STUDY", "RUNS_DIR", "CompareItem", "CompareResult", "compare_items",
 
 @dataclass(frozen=True)
 class CompareItem:
-    """One law of a comparison: its label and its whole parameter set (the base's plant)."""
+    """One law of a comparison: its label and its whole parameter set (the base's plant).
+
+    The label is the config file's stem for a config (a gain set: two configs of one law are two
+    items), the law's :attr:`~flexdesign.controllers.Law.name` for a law (``pd_strain``,
+    ``my_law.py:MyLaw``: what ``flexdesign run`` names it), with ``+<shaper>`` when shaped."""
 
     label: str
     params: ParameterSet
@@ -97,7 +102,7 @@ def _item(base: ParameterSet, text: str, *, shaper: str | None,
         label = path.stem
     else:
         params = base.with_overrides({"controller": {"law": spec}}, base_dir=base_dir)
-        label = spec.rpartition(":")[2] if ":" in spec else spec
+        label = law_for(params).name  # the law's name, as a run of it names it
     params = params.with_overrides({"trajectory": {"shaper": kind}})
     params, info = resolve_shaper(params)
     return CompareItem(label=label + ("" if kind == "none" else f"+{kind}"), params=params,

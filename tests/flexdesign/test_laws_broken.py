@@ -159,3 +159,48 @@ def test_an_unused_parameter_is_warned_about_kept_in_the_fmus_and_not_tuned(tmp_
         assert {"K_p", "K_d", "K_i"} <= {v.name for v in model.parameters}
     from flexdesign.fmu.model import sampled_plant
     assert "K_i" not in {v.name for v in sampled_plant(loop).parameters}
+
+
+# -- item 8: the law writer's doc ---------------------------------------------------------------------
+
+DOC = (Path(__file__).resolve().parents[2] / "docs" / "controllers.md").read_text()
+PROSE = " ".join(DOC.split())  # the doc's text with its line breaks as spaces
+
+
+def test_the_doc_lists_every_rule_a_parameter_takes():
+    from flexdesign.controllers.base import _RULES
+
+    table = DOC.split("## The rules of a parameter", 1)[1].split("\n## ", 1)[0]
+    assert re.findall(r"^\| `(\w+)`", table, re.M)[1:] == list(_RULES)  # after the header
+
+
+def test_the_docs_python_example_runs_and_its_signs_hold(capsys, monkeypatch):
+    """The example as printed, and the signs the doc states (the dwell model's damping with a
+    strain-rate gain of each sign, a positive pulse's response)."""
+    import numpy as np
+    import scipy.linalg
+
+    from flexdesign.closedloop import dwell_model
+
+    monkeypatch.chdir(Path(__file__).resolve().parents[2])
+    code = re.search(r"\*\*The same in Python\*\*.*?```python\n(.*?)```", DOC, re.S).group(1)
+    exec(compile(code, "docs/controllers.md", "exec"), {})  # noqa: S102 - the doc's own example
+    out = capsys.readouterr().out
+    assert "PASSED" in out and "pid_notch " in out
+    params = load_preset()
+    m = dwell_model(params, modes=3, outputs=("theta", "w0pp", "w_tip", "w0pp_dot"))
+    a, b = m.A, m.B[:, [0]]
+    n = a.shape[0]
+    pulse = scipy.linalg.expm(np.block([[a, b], [np.zeros((1, n + 1))]]) * 0.02)[:n, n]
+    theta, w0pp, w_tip, _ = m.C @ pulse
+    assert theta > 0 and w0pp < 0 and w_tip < 0
+    assert f"theta +{theta:.2g} rad, w0pp {w0pp:.2g} 1/m" in PROSE
+
+    def least_damping(k_s):
+        lam = np.linalg.eigvals(a + b @ (k_s * params.plant.EI * m.C[[3]]))
+        osc = lam[np.abs(lam.imag) > 1]
+        return float(np.min(-osc.real / np.abs(osc)))
+
+    assert least_damping(0.05) > least_damping(0.0) > 0 > least_damping(-0.05)
+    assert (f"{least_damping(0.0):.4f} without it, {least_damping(0.05):.4f} with K_s = 0.05 s "
+            f"and {least_damping(-0.05):.2f}") in PROSE
