@@ -46,6 +46,8 @@ QUICK_LIMIT_ENV = "FLEXDESIGN_QUICK_LIMIT_S"
 #: Per session: node id of each test not marked slow -> [wall s, CPU s] over setup+call+teardown.
 _QUICK = pytest.StashKey[dict]()
 _QUICK_LIMIT = pytest.StashKey["float | None"]()
+#: Key of the quick-test times in a pytest-xdist worker's output to the controller.
+_QUICK_OUTPUT = "flexdesign_quick_times"
 
 
 @pytest.fixture(scope="session")
@@ -184,7 +186,23 @@ def pytest_runtest_makereport(item, call):
         times[0] += outcome.get_result().duration  # pytest's own duration of the phase
 
 
+def _worker_output(config) -> dict | None:
+    """Where a pytest-xdist worker hands its results to the controller (None: not a worker)."""
+    return getattr(config, "workeroutput", None)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    # pytest-xdist, in the controller: a worker's quick-test times join the session's
+    times = getattr(node, "workeroutput", {}).get(_QUICK_OUTPUT, {})
+    node.config.stash[_QUICK].update({nodeid: list(t) for nodeid, t in times.items()})
+
+
 def pytest_sessionfinish(session, exitstatus):
+    output = _worker_output(session.config)
+    if output is not None:  # a worker: the controller judges skips (it sees every report) and times
+        output[_QUICK_OUTPUT] = session.config.stash[_QUICK]
+        return
     bad = disallowed(_SKIPPED, allowed_skips()) if _strict() else []
     session.config._flexdesign_bad_skips = bad
     over = over_quick_limit(session.config.stash[_QUICK], session.config.stash[_QUICK_LIMIT])
