@@ -63,6 +63,9 @@ from .sensors import (
     RNG_STATES,
     measure,
     quantise,
+    rig_calibration_variables,
+    rig_reading_variables,
+    rig_signals,
     rng_normal,
     rng_seed_state,
     rng_state_variables,
@@ -594,6 +597,20 @@ class SampledParts:
         ``u`` and ``tau_d`` held; the period is ``SampledLoop.substeps`` such steps.
     plant_signals : casadi.Function
         ``plant_signals(xp, u, tau_d, p) -> signals``: the :data:`PLANT_SIGNALS`.
+    rig_update, rig_start : casadi.Function
+        The controller as it runs on the arm (:mod:`flexdesign.fmu.standalone`): ``update`` and
+        ``start`` fed with what the rig's I/O reads (``r``: :func:`flexdesign.sensors.
+        rig_reading_variables`, calibrated by ``c``: :func:`flexdesign.sensors.
+        rig_calibration_variables`) instead of the true signals; the same law block, update rule
+        and delay line, and no noise generator (the readings carry the noise): ``zr`` is z
+        without the generator's states.  ``rig_update(r, zr, t_k, p, c[, r_k]) -> (zr_next,
+        u_drive, signals)`` (``u_drive``: ``u_applied`` within the drive's limit, when it has
+        one), ``rig_start(r, zr, p, c) -> zr0``.
+    rig_sensors : casadi.Function
+        ``rig_sensors(y, xs, p) -> (theta_m, w0pp_m, rng_next)``: the simulated sensors alone
+        (the sensor block of ``update``) -- what they read from the true signals ``y`` with the
+        sensor and generator states ``xs``, and the generator's next state: the arm's side of a
+        loop around a deployed controller.
     """
 
     measure: ca.Function
@@ -602,6 +619,9 @@ class SampledParts:
     ode: ca.Function
     substep: ca.Function
     plant_signals: ca.Function
+    rig_update: ca.Function
+    rig_start: ca.Function
+    rig_sensors: ca.Function
 
 
 @dataclass(frozen=True)
@@ -950,6 +970,18 @@ def _build_sampled(plant: Plant, law: Law, params: ParameterSet, xp_table, xc_ta
     if delay:
         parts.append(xs[d0:d0 + delay])
     start = ca.Function("start", [y, z, p], [ca.vertcat(*parts)], ["y", "z", "p"], ["z0"])
+    # the simulated sensors alone, for a master that feeds a deployed controller (a HIL loop):
+    # what they read from the true signals and the generator's next state (no law behind them)
+    xs_sym = ca.SX.sym("xs", d0)
+    _, sens_next = sensors(y, xs_sym)
+    rig_sensors = ca.Function("rig_sensors", [y, xs_sym, p],
+                              [seen["theta_m"], seen["w0pp_m"], sens_next[n_sens:]],
+                              ["y", "xs", "p"], ["theta_m", "w0pp_m", "rng_next"])
+    rig_update, rig_start = _rig_functions(
+        params, law_block, start, p, par, t_k, extra, extra_names, n_c=n_c, n_sens=n_sens,
+        n_rng=n_rng, delay=delay, ideal=ideal, estimator=estimator, period=h,
+        discrete=law.time == "discrete", theta_d=ref[0], names=controller_signals,
+        limit=lambda u: plant.drive_command(u, par), xs_table=xs_table, xc_table=xc_table)
 
     # one sample of the loop = the pieces in sequence (zero disturbance, ZOH over the period)
 
@@ -973,4 +1005,59 @@ def _build_sampled(plant: Plant, law: Law, params: ParameterSet, xp_table, xc_ta
     init = ca.Function("init", [X, p], [ca.vertcat(xp, start(measure_fn(xp, p), z, p))],
                        ["X", "p"], ["X0"])
     return step, init, SampledParts(measure=measure_fn, update=update, start=start, ode=ode,
-                                    substep=substep, plant_signals=plant_signals)
+                                    substep=substep, plant_signals=plant_signals,
+                                    rig_update=rig_update, rig_start=rig_start,
+                                    rig_sensors=rig_sensors)
+
+
+def _rig_functions(params: ParameterSet, law_block, start: ca.Function, p: ca.SX,
+                   par: dict[str, ca.SX], t_k: ca.SX, extra: list, extra_names: list, *,
+                   n_c: int, n_sens: int, n_rng: int, delay: int, ideal: bool, estimator: str,
+                   period: float, discrete: bool, theta_d: ca.SX, names: list[str],
+                   limit, xs_table, xc_table) -> tuple[ca.Function, ca.Function]:
+    """:attr:`SampledParts.rig_update` and ``rig_start``: the controller sample of
+    :func:`_build_sampled` (the same law block, update rule, delay line and start) with the
+    rig's readings in place of the simulated sensors; its voltage is the one sent to the drive,
+    within the drive's limit (``limit``) when it has one."""
+    r, rr = _symbols(rig_reading_variables(ideal=ideal, estimator=estimator))
+    c, cc = _symbols(rig_calibration_variables(params, ideal=ideal))
+    zr, _ = _symbols(xc_table + xs_table[:n_sens] + xs_table[n_sens + n_rng:])
+    seen: dict[str, ca.SX] = {}
+    theta_m, w_m = rig_signals(rr, cc, par, ideal=ideal)
+
+    def sensors(_r: ca.SX, xs_: ca.SX) -> tuple[dict[str, ca.SX], ca.SX]:
+        if ideal:
+            seen.update(theta_m=theta_m, w0pp_m=w_m)
+            return dict(theta=theta_m, theta_dot=rr["theta_dot"], w0pp=w_m,
+                        w0pp_dot=rr["w0pp_dot"]), xs_
+        m, sens_next = measure(theta_m, w_m, 0.0, xs_, par=par, period=period,
+                               estimator=estimator, theta_dot=rr.get("theta_dot"),
+                               w0pp_dot=rr.get("w0pp_dot"), quantised=False)
+        seen.update(theta_m=m.theta, w0pp_m=m.w0pp)
+        return (dict(theta=m.theta, theta_dot=m.theta_dot, w0pp=m.w0pp, w0pp_dot=m.w0pp_dot),
+                sens_next)
+
+    xc, xs = zr[:n_c], zr[n_c:]
+    cs = controller_sample(r, xc, xs[:n_sens], xs[n_sens:], sensors=sensors, law=law_block,
+                           period=period, discrete=discrete, delay=delay,
+                           cat=lambda rows: ca.vertcat(*rows))
+    law_out, e = cs.law_outputs
+    csig = _signals(None, law_out, e, theta_d) | seen
+    update = ca.Function("rig_update", [r, zr, t_k, p, c, *extra],
+                         [ca.vertcat(cs.law_next, cs.sensors_next, cs.line_next),
+                          limit(cs.applied),
+                          ca.vertcat(*(csig[n] for n in names))],
+                         ["r", "zr", "t_k", "p", "c", *extra_names],
+                         ["zr_next", "u_applied", "signals"])
+    # the start of the simulated controller, from what the rig knows at its first sample: the
+    # encoder's reading (quantise() of it is itself) and the arm's initial curvature
+    zero = ca.SX(0.0)
+    y0 = ca.vertcat(theta_m, rr.get("theta_dot", zero),
+                    w_m if ideal else cc["gauge_initial"], rr.get("w0pp_dot", zero))
+    n_keep = n_c + n_sens
+    z_full = ca.vertcat(zr[:n_keep], ca.SX.zeros(n_rng), zr[n_keep:])
+    z0 = start(y0, z_full, p)
+    rig_start = ca.Function("rig_start", [r, zr, p, c],
+                            [ca.vertcat(z0[:n_keep], z0[n_keep + n_rng:])],
+                            ["r", "zr", "p", "c"], ["zr0"])
+    return update, rig_start

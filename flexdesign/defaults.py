@@ -19,6 +19,7 @@ __all__ = [
     "FMI_VERSION",
     "FMU_INTERFACE",
     "FMU_TIMING",
+    "C_REAL",
     "COMPARE_LAWS",
     "UNCERTAINTY_RUNS",
     "UNCERTAINTY_SEED",
@@ -71,6 +72,9 @@ FMU_INTERFACE = "cs"
 #: Timing of the controller in an FMU: ``"sampled"`` (the 1 kHz digital controller) or
 #: ``"continuous"``.
 FMU_TIMING = "sampled"
+#: Precision of the standalone controller library (``flexdesign export-c --real``): ``"double"``
+#: (the in-process numbers bit for bit) or ``"float"`` (a single-precision FPU).
+C_REAL = "double"
 #: Laws of ``flexdesign compare`` unless ``--laws`` names others: the paper's law and the field's
 #: standard designs, each at its defaults.
 COMPARE_LAWS = ("adaptive", "pd_strain", "lqg")

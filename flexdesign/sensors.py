@@ -56,6 +56,9 @@ __all__ = [
     "rng_state_variables",
     "rng_seed_state",
     "rng_normal",
+    "rig_reading_variables",
+    "rig_calibration_variables",
+    "rig_signals",
 ]
 
 SENSOR_STATES = ("theta_m_prev", "w0pp_m_prev", "theta_dot_est", "w0pp_dot_est")
@@ -213,3 +216,57 @@ def measure(theta: ca.SX, w0pp: ca.SX, noise: ca.SX, xs: ca.SX, *, par: dict[str
     else:
         raise ValueError(f"measure: unknown velocity estimator {estimator!r}")
     return Measurement(theta_m, rate, w_m, w_rate), ca.vertcat(theta_m, w_m, rate, w_rate)
+
+
+# -- the controller on a rig --------------------------------------------------------------------
+# What a controller deployed on the arm reads (flexdesign.fmu.standalone): its I/O board's raw
+# numbers, not the true signals.  The encoder count and the gauge's A/D reading are turned into
+# the quantised angle and the noisy curvature the simulated sensors produce, by a calibration
+# whose defaults reproduce the model: theta_m = encoder_resolution (count - encoder_offset),
+# w''_m = gauge_scale (reading - gauge_offset), with gauge_scale the A/D step when the model has
+# one (gauge_adc_bits > 0) and 1 otherwise (the reading is then the curvature itself, 1/m).
+
+
+def rig_reading_variables(*, ideal: bool, estimator: str) -> tuple[Variable, ...]:
+    """What a deployed controller reads at each sample, in order: with ideal sensors the exact
+    signals; else the encoder count and the gauge's A/D reading, and with the ``"exact"``
+    estimator the tachometer's rates."""
+    exact = (Variable("theta_dot", "rad/s", "hub angular velocity (tachometer)", 0.0),
+             Variable("w0pp_dot", "1/(m.s)", "rate of the strain-gauge signal", 0.0))
+    if ideal:
+        return (Variable("theta", "rad", "hub angle (exact)", 0.0), exact[0],
+                Variable("w0pp", "1/m", "curvature at the strain gauge (exact)", 0.0), exact[1])
+    own = (Variable("encoder_count", "count", "hub encoder count (quadrature decoder, signed; "
+                    "counts from the encoder's zero)", 0.0),
+           Variable("gauge_reading", "count", "strain-gauge A/D reading, counts (the curvature "
+                    "in 1/m when the model has no A/D: gauge_scale = 1)", 0.0))
+    return own + (exact if estimator == "exact" else ())
+
+
+def rig_calibration_variables(params: ParameterSet, *, initial_curvature: float = 0.0,
+                              ideal: bool = False) -> tuple[Variable, ...]:
+    """The calibration of a deployed controller's readings (module comment above), with the
+    values that reproduce the model; ``initial_curvature`` is the gauge's reading the velocity
+    estimator starts from (the curvature of the arm's initial state: 0 at rest), as the
+    simulated sensors start from the true one.  Empty with ideal sensors."""
+    if ideal:
+        return ()
+    sp = params.sensors
+    scale = sp.gauge_adc_step if sp.gauge_adc_bits > 0 else 1.0
+    return (Variable("encoder_offset", "count", "encoder count at zero hub angle", 0.0),
+            Variable("gauge_scale", "1/m", "curvature per A/D count of the gauge (its "
+                     "calibration; 2 range / 2^bits as modelled)", float(scale), 0.0, None, True),
+            Variable("gauge_offset", "count", "A/D reading of the unstrained link", 0.0),
+            Variable("gauge_initial", "1/m", "curvature the rate estimator starts from (the "
+                     "arm's initial state)", float(initial_curvature)))
+
+
+def rig_signals(r: dict[str, ca.SX], c: dict[str, ca.SX], par: dict[str, ca.SX], *,
+                ideal: bool) -> tuple[ca.SX, ca.SX]:
+    """The hub angle and gauge curvature a deployed controller derives from its readings
+    ``r`` with the calibration ``c`` (:func:`rig_reading_variables`,
+    :func:`rig_calibration_variables`)."""
+    if ideal:
+        return r["theta"], r["w0pp"]
+    return (par["encoder_resolution"] * (r["encoder_count"] - c["encoder_offset"]),
+            c["gauge_scale"] * (r["gauge_reading"] - c["gauge_offset"]))

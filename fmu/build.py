@@ -49,7 +49,8 @@ COMPILER_FLAGS: tuple[str, ...] = (*_compile.COMPILER_FLAGS, "-ffp-contract=off"
 #: Linker flags (the generated code calls libm).
 LINKER_FLAGS: tuple[str, ...] = ("-lm",)
 #: The static C files of every FMU (``fmu/c``), shipped in ``sources/``.
-STATIC_SOURCES: tuple[str, ...] = ("fd_core.h", "fd_core.c", "fd_fmi2.c", "fd_fmi3.c")
+STATIC_SOURCES: tuple[str, ...] = ("fd_core.h", "fd_core.c", "fd_digital.h", "fd_fmi2.c",
+                                   "fd_fmi3.c")
 
 
 #: Environment variable naming the folder of built tools and tool caches that outlive a run

@@ -47,6 +47,7 @@ __all__ = [
     "U_APPLIED",
     "U_HOLD",
     "continuous_system",
+    "deployed_controller",
     "loop_state_peaks",
     "sampled_closed_loop",
     "sampled_controller",
@@ -318,16 +319,20 @@ def _controller_tables(loop):
     return tuple(by_name[n] for n in loop.controller_signals)
 
 
-def _digital_part(loop, m: ca.SX, z: ca.SX, p: ca.SX, t_k: ca.SX, m_sym: ca.SX) -> dict[str, Any]:
+def _digital_part(loop, m: ca.SX, z: ca.SX, p: ca.SX, t_k: ca.SX, m_sym: ca.SX, *,
+                  update=None, start=None, z_table=None) -> dict[str, Any]:
+    """The digital part of a model from the loop's controller sample (``update``, ``start``:
+    its simulated sensors by default, or the rig's readings)."""
     parts = loop.parts
-    z_next, u_applied, csig = parts.update(m_sym, z, t_k, p)
+    update = update or parts.update
+    z_next, u_applied, csig = update(m_sym, z, t_k, p)
     c_table = _controller_tables(loop)
     keep = _defined(csig, c_table)
     yd = ca.vertcat(*(csig[i] for i in keep), u_applied)
-    return {"m": m, "m_sym": m_sym, "z": z, "t_k": t_k, "z0": parts.start(m_sym, z, p),
+    return {"m": m, "m_sym": m_sym, "z": z, "t_k": t_k, "z0": (start or parts.start)(m_sym, z, p),
             "z_next": z_next, "h": u_applied, "h_table": (U_HOLD,), "yd": yd,
             "yd_table": tuple(c_table[i] for i in keep) + (U_APPLIED,),
-            "z_table": loop.states[loop.n_plant:]}
+            "z_table": loop.states[loop.n_plant:] if z_table is None else z_table}
 
 
 def sampled_closed_loop(loop, *, identifier: str = "closed_loop") -> FmuModel:
@@ -414,6 +419,39 @@ def sampled_controller(loop, *, identifier: str = "controller") -> FmuModel:
         p_table=loop.parameters, yc_table=(), ode=None, yc=None, substep=None, dt=dt, disc=disc,
         period=loop.period, sub_length=loop.period, fixed_step=True,
         metadata=_loop_metadata(loop, "controller"))
+
+
+def deployed_controller(loop, calibration: tuple[Variable, ...], *,
+                        identifier: str = "controller") -> FmuModel:
+    """The digital controller of a sampled loop as it runs on the arm
+    (:mod:`flexdesign.fmu.standalone`): :func:`sampled_controller` with the rig's readings
+    (:func:`flexdesign.sensors.rig_reading_variables`: encoder count, gauge A/D reading) in
+    place of the true signals, no noise generator, and the calibration ``calibration``
+    (:func:`flexdesign.sensors.rig_calibration_variables`) as more parameters after the loop's.
+    Its output ``u_applied`` is the voltage to the drive (within its limit, when it has one).
+    """
+    from flexdesign.sensors import rig_reading_variables
+
+    readings = rig_reading_variables(ideal=loop.ideal, estimator=loop.estimator)
+    rig_update, rig_start = loop.parts.rig_update, loop.parts.rig_start
+    r = ca.SX.sym("r", len(readings))
+    p = _column(loop.parameters + calibration, "p")
+    n_p = len(loop.parameters)
+    p_loop, c = p[:n_p], p[n_p:]
+    t, dt, t_k = ca.SX.sym("t"), ca.SX.sym("dt"), ca.SX.sym("t_k")
+    n_keep = loop.n_controller + loop.n_sensor
+    z_table = loop.states[loop.n_plant:][:n_keep] + loop.states[loop.n_plant:][n_keep + loop.n_rng:]
+    z = _column(z_table, "z")
+    disc = _digital_part(loop, r, z, p, t_k, r, z_table=z_table,
+                         update=lambda m_, z_, t_, _p: rig_update(m_, z_, t_, p_loop, c),
+                         start=lambda m_, z_, _p: rig_start(m_, z_, p_loop, c))
+    return _finish(
+        identifier, f"{loop.law.name} digital controller at {1 / loop.period:g} Hz on the rig's "
+        f"readings (encoder count, gauge A/D), delay {loop.n_delay}",
+        x=ca.SX(0, 1), u=r, h=ca.SX(0, 1), p=p, t=t, states=(), inputs=readings,
+        p_table=loop.parameters + calibration, yc_table=(), ode=None, yc=None, substep=None,
+        dt=dt, disc=disc, period=loop.period, sub_length=loop.period, fixed_step=True,
+        metadata=_loop_metadata(loop, "deployed controller"))
 
 
 def continuous_system(system: SymbolicSystem, *, identifier: str | None = None,
