@@ -308,6 +308,16 @@ def _export_ssp(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _export_c(args: argparse.Namespace) -> int:
+    from flexdesign.fmu.standalone import export_c
+    out = _out(args)
+    library = export_c(load_params(args.config), out, **_given(args, real="real",
+                                                               duration="duration"))
+    print(library.summary())
+    _wrote([library.folder], note=f"{len(library.files)} files: make check builds and replays")
+    return EXIT_OK
+
+
 _FMU_OUT = "out=file:{kind}.fmu"  # export-fmu's --out: results/export-fmu/<kind>.fmu
 #: name -> (runner, what it does, example, options); ``out`` and ``duration`` carry their subject and
 #: default: ``out`` the command's own folder results/<name>, ``out=file:NAME`` the file NAME in it
@@ -364,6 +374,12 @@ COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str, str, tuple[s
                "plant.F_V\n  flexdesign excite --mode closed-loop --amplitude 0.02",
                ("config", "duration=the experiment", "band", "amplitude", "angle_range", "keys",
                 "mode", "seed", "out")),
+    "export-c": (_export_c, "export the configured law as a standalone C99 library (init, step, "
+                 "reset, run-time parameters; a replay main, a Makefile, a README) for the rig's "
+                 "microcontroller or real-time PC",
+                 "flexdesign export-c --config examples/controllers/pid_notch.toml --out "
+                 "results/controller-c\n  flexdesign export-c --real float",
+                 ("config", "real", "duration=the trace shipped with the library", "out")),
     "export-ssp": (_export_ssp, "export the plant and controller FMUs, wired, with their parameters, as "
                    "an SSP", "flexdesign export-ssp", ("config", "fmi_version", "out=file:closed-loop.ssp")),
 }
