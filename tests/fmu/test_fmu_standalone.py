@@ -15,7 +15,7 @@ import pytest
 
 from flexdesign.cli import main
 from flexdesign.fmu.errors import FmuInputError
-from flexdesign.fmu.standalone import LIBRARY_FILES, build_host, export_c, read_outputs, replay
+from flexdesign.fmu.standalone import build_host, export_c, replay
 from flexdesign.params import load_params
 from flexdesign.simulate import simulate
 
