@@ -278,7 +278,19 @@ def casadi_source(model: FmuModel, *, real: str = "double") -> str:
                     raise FmuInputError(f"{model.identifier}: {name} calls something with no C "
                                         f"code generation: {why}") from None
         gen.generate(tmp + os.sep)
-        return (Path(tmp) / "fd_casadi.c").read_text(encoding="utf-8")
+        text = (Path(tmp) / "fd_casadi.c").read_text(encoding="utf-8")
+    # CasADi generates "#error" in place of a called Function it cannot write as C (a Python
+    # callback, an external's missing source): refuse it here, naming it
+    kinds = set(re.findall(r"#error Code generation not supported for (\w+)", text))
+    if kinds:
+        called = sorted({g.name() for f in model.functions.values() for g in f.find_functions()
+                         if g.class_name() in kinds})
+        law = model.metadata.get("controller")
+        raise FmuInputError(f"{model.identifier}{f' (law {law!r})' if law else ''}: "
+                            f"{', '.join(called) or 'a called function'} "
+                            f"({', '.join(sorted(kinds))}) has no C code generation; write it "
+                            "with CasADi expressions")
+    return text
 
 
 def _sizes(model: FmuModel) -> dict[str, int]:

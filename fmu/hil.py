@@ -56,9 +56,10 @@ class HilResult:
 class CController:
     """The exported library (``libfdc.so``, ``make shared``) through ctypes: one instance."""
 
-    def __init__(self, library: Path, model: FmuModel, *, real: str) -> None:
+    def __init__(self, library: Path, model: FmuModel, *, real: str, n_params: int) -> None:
         self.lib = ctypes.CDLL(str(Path(library).resolve()))
         self.real = ctypes.c_float if real == "float" else ctypes.c_double
+        self.params_type = self.real * n_params  # fdc_params: fdc_real fields only
         size = ctypes.c_size_t.in_dll(self.lib, "fdc_instance_size").value
         self.instance = ctypes.create_string_buffer(size)
         self.input = ctypes.create_string_buffer(8 * max(len(model.inputs), 1) + 16)
@@ -69,6 +70,20 @@ class CController:
         status = self.lib.fdc_init(self.instance, None)
         if status:
             raise FmuInputError(f"{library}: default parameter {status} out of its range")
+
+    def default_params(self) -> list[float]:
+        """``fdc_default_params``: the fields of ``fdc_params`` in order."""
+        prm = self.params_type()
+        self.lib.fdc_default_params(prm)
+        return list(prm)
+
+    def set_params(self, values: list[float]) -> int:
+        """``fdc_set_params``: 0, or the 1-based position of the first value refused."""
+        return int(self.lib.fdc_set_params(self.instance, self.params_type(*values)))
+
+    def reset(self) -> None:
+        """``fdc_reset``."""
+        self.lib.fdc_reset(self.instance)
 
     def step(self, readings: np.ndarray) -> float:
         """One sample: the readings in, the voltage out."""
@@ -92,7 +107,7 @@ def hil_run(params: Any, library: Path, plant_fmu: Path, *, duration: float,
     FmuSimulationError
         An FMI call failed, or the controller's state stopped being finite.
     """
-    from flexdesign.fmu.standalone import library_model, readings
+    from flexdesign.fmu.standalone import library_model, readings, state_starts
 
     model, loop = library_model(params)
     h = loop.period
@@ -104,7 +119,8 @@ def hil_run(params: Any, library: Path, plant_fmu: Path, *, duration: float,
     first = loop.n_plant + loop.n_controller
     xs = loop.x0[first:first + loop.n_sensor + loop.n_rng]
     p = loop.p0
-    controller = CController(library, model, real=real)
+    controller = CController(library, model, real=real, n_params=len(model.parameters)
+                             + len(state_starts(params, loop)))
     log: list[str] = []
     with tempfile.TemporaryDirectory(prefix="flexdesign_hil_") as tmp, _instances(log) as opened:
         plant = CoSimulationInstance(safe_extract(Path(plant_fmu), Path(tmp) / "plant"), "plant",

@@ -30,7 +30,7 @@ const size_t fdc_instance_size = sizeof(fdc_controller);
 
 void fdc_reset(fdc_controller* c) {
   int i;
-  for (i = 0; i < FDC_NZ; ++i) c->z[i] = fdc_state_start[i];
+  fdc_state_starts(&c->params, c->z);
   for (i = 0; i < FDC_NYD; ++i) c->yd[i] = 0;
   c->u = 0;
   c->k = 0;
@@ -54,8 +54,12 @@ int fdc_init(fdc_controller* c, const fdc_params* prm) {
     fdc_default_params(&defaults);
     prm = &defaults;
   }
+  {
+    int bad = fdc_set_params(c, prm);
+    if (bad) return bad;
+  }
   fdc_reset(c);
-  return fdc_set_params(c, prm);
+  return 0;
 }
 
 int fdc_step(fdc_controller* c, const fdc_input* in, fdc_real* voltage) {

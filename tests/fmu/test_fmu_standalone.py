@@ -15,7 +15,7 @@ import pytest
 
 from flexdesign.cli import main
 from flexdesign.fmu.errors import FmuInputError
-from flexdesign.fmu.standalone import build_host, export_c, replay
+from flexdesign.fmu.standalone import LIBRARY_FILES, build_host, export_c, read_outputs, replay
 from flexdesign.params import load_params
 from flexdesign.simulate import simulate
 
@@ -91,3 +91,69 @@ def test_bad_precision_is_refused(tmp_path, capsys):
     assert not (tmp_path / "c").exists()
     with pytest.raises(FmuInputError, match="--real: 'half' is not one of double, float"):
         export_c(load_params(None), tmp_path / "c", real="half")
+
+
+@needs_cc
+def test_cli_writes_the_folder_and_make_check_passes(tmp_path, capsys):
+    """The command as a user runs it (a short trace), then the folder's own `make check`."""
+    out = tmp_path / "controller-c"
+    assert main(["export-c", "--duration", "0.5", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "adaptive controller as standalone C (double)" in printed and "wrote" in printed
+    assert sorted(p.name for p in out.iterdir()) == sorted(LIBRARY_FILES)
+    header = (out / "fdc_controller.h").read_text()
+    assert "int32_t encoder_count;" in header and "fdc_real Gamma_F_C;" in header
+    assert "typedef double fdc_real;" in header
+    assert "designed by adaptive's design step" in (out / "fdc_model.c").read_text()
+    check = subprocess.run(["make", "-s", "-C", str(out), "check"], capture_output=True,
+                           text=True, check=False)
+    assert check.returncode == 0, check.stderr
+    assert "every voltage equals reference.csv" in check.stdout
+    assert read_outputs(out / "outputs.csv").shape[0] == 500
+
+
+CALLBACK_LAW = '''
+import casadi as ca
+from flexdesign.controllers import Law, Outputs, Parameter, State
+
+
+class _Gain(ca.Callback):
+    def __init__(self):
+        ca.Callback.__init__(self)
+        self.construct("lookup_gain", {})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def eval(self, arg):
+        return [2.0 * arg[0]]
+
+
+GAIN = _Gain()
+
+
+class Lookup(Law):
+    name = "lookup"
+    description = "P on the hub angle through a Python lookup table"
+    time = "discrete"
+    parameters = (Parameter("K_p", "V/rad", "gain", 20.0),)
+    states = (State("x_i", "rad", "held"),)
+
+    def equations(self, x, y, p):
+        return Outputs(u=-p["K_p"] * GAIN(y.theta - y.theta_d), next=x)
+'''
+
+
+def test_a_law_without_c_code_generation_exits_2_naming_it(tmp_path, capsys):
+    (tmp_path / "lookup.py").write_text(CALLBACK_LAW)
+    config = tmp_path / "lookup.toml"
+    config.write_text('[controller]\nlaw = "lookup.py:Lookup"\n')
+    out = tmp_path / "c"
+    assert main(["export-c", "--config", str(config), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "law 'lookup'" in err and "lookup_gain (CallbackInternal) has no C code generation" \
+        in err and "Traceback" not in err
+    assert not out.exists()
