@@ -65,11 +65,13 @@ __all__ = [
 REALS: tuple[str, ...] = ("double", "float")
 #: Static files of the library (``fmu/c``) and their names in the folder.
 _STATIC = {"fdc_controller.c": "fdc_controller.c", "fd_digital.h": "fd_digital.h",
-           "fdc_main.c": "main.c"}
+           "fdc_main.c": "main.c", "fdc_m4_startup.c": "fdc_m4_startup.c",
+           "fdc_m4.ld": "fdc_m4.ld"}
 _TEMPLATES = {"fdc_Makefile.in": "Makefile", "fdc_README.md.in": "README.md"}
 #: Every file of an exported folder.
 LIBRARY_FILES: tuple[str, ...] = ("fdc_controller.h", "fdc_controller.c", "fdc_model.c",
-                                  "fdc_casadi.c", "fd_digital.h", "main.c", "Makefile",
+                                  "fdc_casadi.c", "fd_digital.h", "main.c",
+                                  "fdc_m4_startup.c", "fdc_m4.ld", "Makefile",
                                   "README.md", "trace.csv", "reference.csv")
 _C_DIR = Path(__file__).parent / "c"
 
