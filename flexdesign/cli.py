@@ -311,11 +311,17 @@ def _export_ssp(args: argparse.Namespace) -> int:
 def _export_c(args: argparse.Namespace) -> int:
     from flexdesign.fmu.standalone import export_c
     out = _out(args)
-    library = export_c(load_params(args.config), out, **_given(args, real="real",
-                                                               duration="duration"))
+    params = load_params(args.config)
+    library = export_c(params, out, **_given(args, real="real", duration="duration"))
     print(library.summary())
+    survives = True
+    if library.real == "float":
+        from flexdesign.fmu.precision import single_precision
+        report = single_precision(params, library.folder, duration=args.duration or D.DURATION_S)
+        print(report.summary())
+        survives = report.survives
     _wrote([library.folder], note=f"{len(library.files)} files: make check builds and replays")
-    return EXIT_OK
+    return EXIT_OK if survives else EXIT_FAILED
 
 
 _FMU_OUT = "out=file:{kind}.fmu"  # export-fmu's --out: results/export-fmu/<kind>.fmu

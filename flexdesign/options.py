@@ -156,8 +156,10 @@ OPTIONS: dict[str, dict] = {
                  f"controller or the continuous one (default {D.FMU_TIMING})"),
     "file": _o(None, "FILE", "the FMU (exported by flexdesign export-fmu)", flag="file"),
     "real": _o(None, ("double", "float"), "precision the library computes in: double (the "
-               "toolkit's numbers bit for bit) or float (a single-precision FPU; the deviation is "
-               f"measured and reported) (default {D.C_REAL})"),
+               "toolkit's numbers bit for bit) or float (a single-precision FPU: the deviation is "
+               "measured, in the open loop and in closed loop with the plant FMU, into "
+               "precision.json; exit 1 when a figure of the run moves by more than 1 %%) "
+               f"(default {D.C_REAL})"),
     "platforms": _o(None, "{native,all,LIST}", "binaries to ship: this machine's (default), all, or a "
                     "comma-separated list of x86_64-linux, x86_64-windows, aarch64-linux, x86_64-darwin, "
                     "aarch64-darwin (mingw-w64, gcc-aarch64-linux-gnu, PyPI's ziglang); this "

@@ -40,7 +40,8 @@ class HilResult:
         Sample times.
     signals : dict of str to ndarray
         The plant FMU's outputs at t_k (``theta``, ...), ``u`` (the controller's voltage at t_k)
-        and the readings by name.
+        the readings by name, and what the simulated sensors measured (``theta_m``,
+        ``w0pp_m``: the angle and the curvature the readings encode).
     wall_time_s : float
         Wall-clock time of the loop.
     """
@@ -134,6 +135,7 @@ def hil_run(params: Any, library: Path, plant_fmu: Path, *, duration: float,
         rows = np.empty((n, len(names)))
         volts = np.empty(n)
         read = np.empty((n, len(model.inputs)))
+        measured = np.empty((n, 2))
         start = time.perf_counter()
         for k in range(n):
             plant.get(out_vr, out_buf)
@@ -142,6 +144,7 @@ def hil_run(params: Any, library: Path, plant_fmu: Path, *, duration: float,
             y = np.array([true[name] for name in ("theta", "theta_dot", "w0pp", "w0pp_dot")])
             theta_m, w0pp_m, rng_next = sensors(y, xs, p)
             xs = np.concatenate([xs[:loop.n_sensor], np.asarray(rng_next).ravel()])
+            measured[k] = float(theta_m), float(w0pp_m)
             read[k] = readings(model, loop, float(theta_m), float(w0pp_m), true)[0]
             volts[k] = controller.step(read[k])
             in_buf[0] = volts[k]
@@ -150,4 +153,5 @@ def hil_run(params: Any, library: Path, plant_fmu: Path, *, duration: float,
         wall = time.perf_counter() - start
     signals = {name: rows[:, i] for i, name in enumerate(names)} | {"u": volts}
     signals |= {v.name: read[:, i] for i, v in enumerate(model.inputs)}
+    signals |= {"theta_m": measured[:, 0], "w0pp_m": measured[:, 1]}
     return HilResult(t=np.arange(n) * h, signals=signals, wall_time_s=wall)

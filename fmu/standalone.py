@@ -99,8 +99,11 @@ class CLibrary:
 
     @property
     def files(self) -> list[Path]:
-        """The files of the folder."""
-        return [self.folder / name for name in LIBRARY_FILES]
+        """The files of the folder (and ``precision.json`` once the float library has been
+        measured: :mod:`flexdesign.fmu.precision`)."""
+        extra = [self.folder / "precision.json"] if (self.folder / "precision.json").exists() \
+            else []
+        return [self.folder / name for name in LIBRARY_FILES] + extra
 
     def summary(self) -> str:
         """What was exported, in a few lines (the command line prints it)."""
