@@ -345,7 +345,8 @@ def export_c(params: Any, out: Path, *, real: str = C_REAL, duration: float | No
              "signals": ", ".join(f"`{v.name}`" for v in model.discrete_outputs),
              "cflags": " ".join(flags), "single": "-fsingle-precision-constant"
              if real == "float" else "", "n_params": str(len(model.parameters) + len(starts)),
-             "designed": ", ".join(f"`{k}`" for k in designed) or "none"}
+             "designed": ", ".join(f"`{k}`" for k in designed) or "none",
+             "exact": "1" if real == "double" else "0"}
     files |= {target: Template(_read(source)).substitute(words)
               for source, target in _TEMPLATES.items()}
     with step("simulating the reference run", f"{duration or DURATION_S:g} s"):

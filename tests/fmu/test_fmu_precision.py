@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
+import subprocess
 from pathlib import Path
 
 import casadi as ca
@@ -123,6 +125,12 @@ def test_float_export_reports_each_law_over_30_s(law, tmp_path, capsys):
         assert all(changes[n] > TOLERANCE for n in data["failing"])
         assert f"law {law!r} does not survive single precision" in printed
         assert "why: " in printed
+    # the folder's own check in float: the largest difference from the double voltages
+    check = subprocess.run(["make", "-s", "-C", str(out), "check"], capture_output=True,
+                           text=True, check=False)
+    assert check.returncode == 0, check.stderr
+    largest = float(re.search(r"by (\S+) V at most", check.stdout).group(1))
+    assert largest == pytest.approx(data["open_loop"]["u_max_abs_V"], rel=1e-5)
     slow = {m["state"] for m in data["slow_modes"]}
     integrators = {"adaptive": {"x_J_h_hat", "x_EI_hat", "x_F_C_hat", "x_F_SC_hat", "x_F_V_hat",
                                 "x_e_I"},
