@@ -1,7 +1,9 @@
 """The standalone controller on a Cortex-M4F (:mod:`flexdesign.fmu.target`): cross-built with
 arm-none-eabi-gcc (hard float, fpv4-sp-d16) and replayed under qemu-system-arm (mps2-an386).
-Single precision: the board's outputs equal the host build's bit for bit (IEEE single arithmetic
-with no contraction on both, float libm functions of the same results).  Double precision: the
+Single precision: the arithmetic is IEEE single with no contraction on both, so the outputs can
+differ only where newlib's float math functions (expf, tanhf) round differently from glibc's: on
+this trace nowhere, bit for bit (over 30 s of every law, in a few samples by a few ulp:
+benchmarks/export_c.py, docs/export-c.md).  Double precision: the
 FPU is single only, so double runs in libgcc's software arithmetic (correctly rounded, as on the
 host) with newlib's libm instead of glibc's; where a libm function's last bit differs the two
 builds differ, by about one unit in the last place of the voltage (a few ulp at most)."""
