@@ -38,11 +38,14 @@ from .margins import (
 from .noise import NoiseComparison, compare_noise
 from .spillover import SpilloverRow, spillover, spillover_plot
 
-__all__ = ["SCHEMA", "WrittenAnalysis", "analysis_data", "write_analysis"]
+__all__ = ["SCHEMA", "CHECK_FILE", "WrittenAnalysis", "analysis_data", "check_data", "write_analysis",
+           "write_check"]
 
 #: Identifier of the layout of ``analysis.json``.
 SCHEMA = "flexdesign.analysis/1"
 _DELAY = DELAY_SAMPLES
+#: The file ``flexdesign check --out DIR`` writes (:func:`write_check`).
+CHECK_FILE = "check.json"
 
 
 def _poles(p) -> list:
@@ -193,6 +196,26 @@ def _map_json(g: GainMap) -> dict[str, Any]:
             "performance": "least damping ratio of the sampled loop's oscillatory poles"}
 
 
+def check_data(chk: CheckResult) -> dict[str, Any]:
+    """The check's verdict and its convergence table, JSON-ready: ``analysis.json``'s ``check``
+    and ``convergence``, and ``check.json`` of ``flexdesign check``."""
+    return {"check": {"passed": chk.passed, "failures": list(chk.failures),
+                  "min_phase_margin_deg": chk.min_phase_margin_deg,
+                  "min_gain_margin_db": chk.min_gain_margin_db,
+                  "delay_samples": chk.delay_samples, "modes_used": chk.modes_used,
+                  "converged": chk.converged, "lag_margin_s": chk.lag_margin_s,
+                  "lag_margin_converged": chk.lag_margin_converged,
+                  "lag_margin_note": ("the largest first-order lag at the plant input, beyond "
+                                      "the drive's own tau_e, with which every loop still "
+                                      "passes; per loop in convergence.rows"),
+                  "verdicts": [{"point": v.point, "loop": v.loop, "stable": v.stable,
+                                "gain_margin_db": v.gain_margin_db,
+                                "phase_margin_deg": v.phase_margin_deg,
+                                "delay_margin_s": v.delay_margin_s,
+                                "lag_margin_s": v.lag_margin_s} for v in chk.verdicts]},
+            "convergence": _convergence_json(chk)}
+
+
 def analysis_data(params: ParameterSet, *, progress: Callable[[str], None] | None = None,
                   noise_duration: float = 12.0, map_points: int = 15) -> tuple[dict[str, Any], dict]:
     """Compute the whole analysis.
@@ -266,21 +289,7 @@ def analysis_data(params: ParameterSet, *, progress: Callable[[str], None] | Non
         "spillover": _spill_json(spill),
         "noise": _noise_json(noise, noise_dwell),
         "gain_maps": [_map_json(g) for g in maps],
-        "check": {"passed": chk.passed, "failures": list(chk.failures),
-                  "min_phase_margin_deg": chk.min_phase_margin_deg,
-                  "min_gain_margin_db": chk.min_gain_margin_db,
-                  "delay_samples": chk.delay_samples, "modes_used": chk.modes_used,
-                  "converged": chk.converged, "lag_margin_s": chk.lag_margin_s,
-                  "lag_margin_converged": chk.lag_margin_converged,
-                  "lag_margin_note": ("the largest first-order lag at the plant input, beyond "
-                                      "the drive's own tau_e, with which every loop still "
-                                      "passes; per loop in convergence.rows"),
-                  "verdicts": [{"point": v.point, "loop": v.loop, "stable": v.stable,
-                                "gain_margin_db": v.gain_margin_db,
-                                "phase_margin_deg": v.phase_margin_deg,
-                                "delay_margin_s": v.delay_margin_s,
-                                "lag_margin_s": v.lag_margin_s} for v in chk.verdicts]},
-        "convergence": _convergence_json(chk),
+        **check_data(chk),
     }
     if not paper:
         data["not_applicable"] = ("filter (24), the root locus in k_m and the gain maps (k, k_m), "
@@ -398,3 +407,12 @@ def write_analysis(params: ParameterSet, out_dir: Path, *,
     data["plots"] = _plots(objects, out_dir)
     return WrittenAnalysis(write_json(out_dir / "analysis.json", data),
                            tuple(out_dir / name for name in data["plots"]), objects["check"])
+
+
+def write_check(chk: CheckResult, params: ParameterSet, out_dir: Path) -> Path:
+    """Write ``check.json`` (:data:`CHECK_FILE`): the parameter set's name, its law and
+    :func:`check_data` of ``chk``, whole; returns its path."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return write_json(out_dir / CHECK_FILE, {"schema": SCHEMA, "parameter_set": params.name,
+                                             "law": params.controller.law, **check_data(chk)})

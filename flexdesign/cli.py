@@ -24,6 +24,7 @@ from .options import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
     EXIT_OK,
+    OUT_OPTIONAL,
     STUDY,
     Parser,
     add_option,
@@ -79,6 +80,13 @@ def _backend(args: argparse.Namespace):
     return make_backend(workers=args.workers, scheduler=args.scheduler, backend=args.backend, dask=True)
 
 
+def _reported(args: argparse.Namespace, out: Path, paths: Iterable[str | Path], params=None) -> list:
+    """``paths`` and the folder's ``report.html`` (:func:`flexdesign.htmlreport.write_report`,
+    with the command line and ``params``)."""
+    from .htmlreport import write_report
+    return [*paths, write_report(out, command=args.argv, params=params)]
+
+
 def _study(args: argparse.Namespace, names: tuple[str, ...], may_change: tuple[str, ...] = ()):
     """(inputs, folder, resume) of the study (:meth:`flexdesign.study.StudyFolder.open`)."""
     out = None if args.resume else _out(args)
@@ -94,7 +102,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     result = run_experiment(load_params(args.config), progress=fraction_progress(),
                             **_given(args, duration="duration"))
     print(result.summary())
-    _wrote(write_outputs(result, out))
+    _wrote(_reported(args, out, write_outputs(result, out), result.params))
     return EXIT_OK
 
 
@@ -112,7 +120,7 @@ def _run(args: argparse.Namespace) -> int:
     result = run_law(params, progress=fraction_progress(), shaper_source=shaper.get("source", "configured"),
                      voltage=voltage or None, **duration)
     print(result.summary())
-    _wrote(write_outputs(result, out))
+    _wrote(_reported(args, out, write_outputs(result, out), params))
     return EXIT_OK
 
 
@@ -131,8 +139,8 @@ def _identify(args: argparse.Namespace) -> int:
     report = identify_report(params, ident, logs, validate=validate,
                              sources=[args.config or "(preset)"])
     print(report.summary())
-    _wrote(write_identification(out, params=params, ident=ident, report=report,
-                                uncertainty_out=spec_out))
+    _wrote(_reported(args, out, write_identification(out, params=params, ident=ident, report=report,
+                                                      uncertainty_out=spec_out), params))
     return EXIT_OK
 
 
@@ -147,13 +155,14 @@ def _verify(args: argparse.Namespace) -> int:
     from flexdesign.derivation.report import run_checks, summary_lines, write_report
 
     from .controllers import get_law, law_for
-    law = law_for(load_params(args.config))
+    params = load_params(args.config)
+    law = law_for(params)
     if not law.same_table(get_law("adaptive")):
         raise ParameterError(f"--config: verify checks the paper's derivation and its law's stability "
                              f"proof; the config's law is {law.name!r}, which has no proof here")
     out = _out(args)
     results = run_checks(progress=counter("checks", unit="check"))
-    paths = write_report(out, results=results)
+    paths = _reported(args, out, write_report(out, results=results), params)
     print("\n".join(summary_lines(results)))
     _wrote(paths)
     if args.strict and (failed := [r.id for r in results if r.status == "fails"]):
@@ -164,21 +173,24 @@ def _verify(args: argparse.Namespace) -> int:
 
 def _analyze(args: argparse.Namespace) -> int:
     from flexdesign.analysis.report import write_analysis
-    out = _out(args)
-    written = write_analysis(load_params(args.config), out,
-                             progress=lambda m: print(f"  {m}", file=sys.stderr))
+    out, params = _out(args), load_params(args.config)
+    written = write_analysis(params, out, progress=lambda m: print(f"  {m}", file=sys.stderr))
     print(written.check.headline())
-    _wrote([*written.plots, written.path])
+    _wrote(_reported(args, out, [*written.plots, written.path], params))
     return EXIT_OK
 
 
 def _check(args: argparse.Namespace) -> int:
     from flexdesign.analysis.check import check_stability
+    from flexdesign.analysis.report import write_check
     params = load_params(args.config)
+    out = args.out and _out(args)
     kw = _check_kwargs(args, params) if args.modes is None else _given(args, **CHECK)
     result = check_stability(params, **kw, **_given(args, modes="modes"))
     print(result.summary() + ("" if result.converged is None else "\n\nconvergence in the number of "
           "modes (two added modes within the tolerances):\n" + result.convergence_table()))
+    if out:
+        _wrote(_reported(args, out, [write_check(result, params, out)], params))
     if result.converged is False:
         print(f"flexdesign check: the margins did not converge in the number of modes by "
               f"N = {result.max_modes}, so the verdict cannot be trusted", file=sys.stderr)
@@ -206,7 +218,7 @@ def _robustness(args: argparse.Namespace) -> int:
                                 **_given(inputs, duration="duration", design="design"),
                                 **_given(args, chunk_size="chunk_size"))
     print(result.summary())
-    _wrote(result.paths)
+    _wrote(_reported(args, out, result.paths, params))
     if (limit := args.max_failure_probability) is not None and not result.failure_probability <= limit:
         print(f"FAILED: failure probability {result.failure_probability:.3f} > {limit:g}")
         return EXIT_FAILED
@@ -225,7 +237,7 @@ def _tune(args: argparse.Namespace) -> int:
         print(f"tune: {spec.describe()}; {backend.description}")
         result = run_tune(params, spec, backend=backend, out_dir=out, resume=resume, inputs=inputs)
     print(result.summary())
-    _wrote(result.paths)
+    _wrote(_reported(args, out, result.paths, params))
     return EXIT_OK if result.best is not None else EXIT_FAILED
 
 
@@ -263,7 +275,13 @@ def _compare(args: argparse.Namespace) -> int:
                              progress=lambda m: print(f"  {m}", file=sys.stderr), out_dir=out,
                              resume=resume, inputs=inputs, **_given(inputs, duration="duration"))
     print(result.summary(), end="")
-    _wrote(write_compare(result, out))
+    _wrote(_reported(args, out, write_compare(result, out), base))
+    return EXIT_OK
+
+
+def _report(args: argparse.Namespace) -> int:
+    from .htmlreport import write_report
+    _wrote([write_report(Path(args.folder))], note="rebuilt from the folder's files")
     return EXIT_OK
 
 
@@ -334,7 +352,8 @@ COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str, str, tuple[s
                 "flexdesign analyze --config my_gains.toml", ("config", "out")),
     "check": (_check, "stability check of a gain set, converged in the number of modes (exit 1 when it "
               "fails)", "flexdesign check --config examples/checked_gains.toml\n  flexdesign check "
-              "--modes 3    # fixed N", ("config", *CHECK.values(), "modes")),
+              "--modes 3    # fixed N\n  flexdesign check --out results/check    # with report.html",
+              ("config", *CHECK.values(), "modes", OUT_OPTIONAL)),
     "robustness": (_robustness, "Monte Carlo robustness of a gain set over an uncertainty spec",
                    "flexdesign robustness --uncertainty examples/uncertainty.toml --workers 2",
                    ("config", "uncertainty", "runs", "duration=each run", *CHECK.values(), "check_modes",
@@ -364,6 +383,9 @@ COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str, str, tuple[s
                "plant.F_V\n  flexdesign excite --mode closed-loop --amplitude 0.02",
                ("config", "duration=the experiment", "band", "amplitude", "angle_range", "keys",
                 "mode", "seed", "out")),
+    "report": (_report, "(re)build report.html of a result folder from its files (run, reproduce, "
+               "check, analyze, robustness, tune, compare, identify, verify)",
+               "flexdesign report results/reproduce", ("folder",)),
     "export-ssp": (_export_ssp, "export the plant and controller FMUs, wired, with their parameters, as "
                    "an SSP", "flexdesign export-ssp", ("config", "fmi_version", "out=file:closed-loop.ssp")),
 }
@@ -395,6 +417,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # --help, or a bad option (reported already)
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
     name = f"flexdesign {args.command}"
+    args.argv = ["flexdesign", *(sys.argv[1:] if argv is None else argv)]
     try:
         with reporting(name, whole_process=argv is None):  # steps, progress, the time in all
             return args.run(args)

@@ -21,8 +21,8 @@ from . import defaults as D
 from .errors import ParameterError
 from .schema import CHECK_CRITERIA, DURATION, EXCITATION_MODE, MAX_MODES, FieldInfo, from_text
 
-__all__ = ["OPTIONS", "RULES_OF", "CHECK", "STUDY", "Parser", "add_option", "out_default", "EXIT_OK",
-           "EXIT_FAILED", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED"]
+__all__ = ["OPTIONS", "RULES_OF", "CHECK", "STUDY", "OUT_OPTIONAL", "Parser", "add_option", "out_default",
+           "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED"]
 
 #: Exit codes: success; checked and failed; bad input; interrupted.
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -155,6 +155,7 @@ OPTIONS: dict[str, dict] = {
     "timing": _o(None, ("sampled", "continuous"), "closed loop and controller: the 1 kHz digital "
                  f"controller or the continuous one (default {D.FMU_TIMING})"),
     "file": _o(None, "FILE", "the FMU (exported by flexdesign export-fmu)", flag="file"),
+    "folder": _o(None, "DIR", "a result folder written by flexdesign", flag="folder"),
     "platforms": _o(None, "{native,all,LIST}", "binaries to ship: this machine's (default), all, or a "
                     "comma-separated list of x86_64-linux, x86_64-windows, aarch64-linux, x86_64-darwin, "
                     "aarch64-darwin (mingw-w64, gcc-aarch64-linux-gnu, PyPI's ziglang); this "
@@ -204,6 +205,10 @@ CHECK = {"min_phase_margin_deg": "min_phase_margin", "min_gain_margin_db": "min_
 STUDY = ("seed", "workers", "backend", "scheduler", "out", "resume")
 
 
+#: The ``--out`` entry of a command that prints its result and writes a folder only when given one.
+OUT_OPTIONAL = "out=print only"
+
+
 def out_default(command: str, entry: str = "out", values: Mapping[str, object] | None = None) -> str:
     """The default of ``command``'s ``--out``, from its row's entry: ``out``, the command's own
     folder ``results/<command>``; ``out=file:NAME``, the file NAME in it.  ``{field}`` in NAME
@@ -235,6 +240,8 @@ def add_option(p: argparse.ArgumentParser, entry: str, command: str) -> None:
     what = ("file" if detail.startswith("file:") else "folder") if name == "out" else detail
     kw["help"] = text.format(command=command, what=what,
                              default=out_default(command, entry) if name == "out" else "")
+    if entry == OUT_OPTIONAL:  # a command that writes a folder only when asked
+        kw["help"] = f"also write the result and its report.html into this folder (default: {detail})"
     if name == "out":
         kw["metavar"] = "FILE" if what == "file" else "DIR"
     p.add_argument(kw.pop("flag", "--" + name.replace("_", "-")), **kw)

@@ -37,6 +37,8 @@ __all__ = [
     "FieldInfo",
     "MAX_MODES",
     "RENAMED_KEYS",
+    "assumed_keys",
+    "effective_config",
     "field_info",
     "check_value",
     "key_info",
@@ -626,6 +628,54 @@ def _preset_dict(name: str) -> dict[str, Any]:
             if info is not None and info.optional:
                 data[section].setdefault(f.name, math.nan)
     return data
+
+
+def assumed_keys(name: str = "erfanian2009") -> dict[str, str]:
+    """The keys whose preset value the paper does not give: dotted key -> the preset's reason,
+    read from its comments (``key = value  # ...; ASSUMED reason``, continued on the indented
+    comment lines below it), the one place the reasons are written."""
+    if name not in preset_names():
+        raise ParameterError(f"preset: unknown preset {name!r}{did_you_mean(name, preset_names())}")
+    text = (resources.files("flexdesign") / "presets" / f"{name}.toml").read_text("utf-8")
+    notes: dict[str, str] = {}
+    section = key = ""
+    for line in text.splitlines():
+        head, _, comment = line.partition("#")
+        if head.strip().startswith("["):
+            section, key = head.strip().strip("[]").strip(), ""
+        elif "=" in head:
+            key = f"{section}.{head.partition('=')[0].strip()}"
+            notes[key] = comment.strip()
+        elif key and line[:1].isspace() and comment:  # a key's comment continued below it
+            notes[key] += " " + comment.strip()
+        else:
+            key = ""
+    return {k: c[c.index("ASSUMED"):] for k, c in notes.items() if "ASSUMED" in c}
+
+
+def effective_config(params: ParameterSet) -> list[dict[str, Any]]:
+    """Every key of ``params`` with its effective value, whether it differs from its preset's
+    (``source``: ``preset`` or ``config``) and, for a preset value the paper does not give, the
+    preset's reason (``assumed``; :func:`assumed_keys`)."""
+    def flat(doc: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in doc.items():
+            out.update(flat(v, f"{prefix}{k}.") if isinstance(v, Mapping) else {f"{prefix}{k}": v})
+        return out
+
+    preset = flat(load_preset(params.name).as_dict()) if params.name in preset_names() else {}
+    assumed = assumed_keys(params.name) if preset else {}
+
+    def same(a: Any, b: Any) -> bool:
+        return a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a)
+                          and math.isnan(b))
+
+    rows = []
+    for key, value in flat(params.as_dict()).items():
+        from_preset = key in preset and same(preset[key], value)
+        rows.append({"key": key, "value": value, "source": "preset" if from_preset else "config",
+                     "assumed": assumed.get(key, "") if from_preset else ""})
+    return rows
 
 
 def load_preset(name: str = "erfanian2009") -> ParameterSet:

@@ -83,7 +83,8 @@ def test_the_command_writes_the_table_and_refuses_bad_options(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "| pd_strain |" in text and "| pd_strain+zvd |" in text
     assert sorted(p.name for p in out.iterdir()) == ["compare.json", "compare.md", "compare.png",
-                                                     "compare_state.json", "study.json"]
+                                                     "compare_state.json", "provenance.json",
+                                                     "report.html", "study.json"]
     assert (out / "compare.md").read_text() in text
     for argv, message in ((["--laws", "pd_strain,,lqg"], "--laws: must be a comma-separated"),
                           (["--runs", "5"], "--runs, --seed: draw the uncertainty runs"),

@@ -20,6 +20,7 @@ from flexdesign import cli
 from flexdesign import defaults as D
 from flexdesign.cli import COMMANDS, main
 from flexdesign.files import write_json
+from flexdesign.options import OUT_OPTIONAL
 
 #: Each command that writes, and where it writes unless --out says otherwise.
 DEFAULT_OUT = {"reproduce": "results/reproduce", "run": "results/run", "verify": "results/verify",
@@ -56,8 +57,8 @@ def _wrote(out: str) -> str:
 def test_each_command_writes_into_its_own_folder_by_default(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     writers = {name for name, row in COMMANDS.items()
-               if any(entry.partition("=")[0] == "out" for entry in row[3])}
-    assert writers == set(DEFAULT_OUT)
+               if any(entry.partition("=")[0] == "out" and entry != OUT_OPTIONAL for entry in row[3])}
+    assert writers == set(DEFAULT_OUT)  # check writes a folder only when given --out
     for name in writers:
         args = cli._build_parser().parse_args([name, *REQUIRED.get(name, [])])
         assert cli._out(args) == Path(DEFAULT_OUT[name]), name
@@ -101,15 +102,17 @@ def test_verify_writes_into_results_verify_and_prints_what_it_wrote(tmp_path, mo
     monkeypatch.chdir(here)
     assert main(["verify"]) == 0
     assert _wrote(capsys.readouterr().out) == ("wrote results/verify/proof_report.md, "
-                                               "results/verify/proof_report.json")
+                                               "results/verify/proof_report.json, "
+                                               "results/verify/report.html")
     assert sorted(p.name for p in (here / "results" / "verify").iterdir()) == [
-        "proof_report.json", "proof_report.md"]
+        "proof_report.json", "proof_report.md", "provenance.json", "report.html"]
     assert main(["verify", "--out", str(Path.cwd() / "mine")]) == 0     # absolute, under here
-    assert _wrote(capsys.readouterr().out) == "wrote mine/proof_report.md, mine/proof_report.json"
+    assert _wrote(capsys.readouterr().out) == ("wrote mine/proof_report.md, mine/proof_report.json, "
+                                               "mine/report.html")
     assert main(["verify", "--out", "../there"]) == 0                  # outside: absolute
     there = Path.cwd().parent / "there"
     assert _wrote(capsys.readouterr().out) == (f"wrote {there / 'proof_report.md'}, "
-                                               f"{there / 'proof_report.json'}")
+                                               f"{there / 'proof_report.json'}, {there / 'report.html'}")
 
 
 def test_export_fmu_prints_the_fmu_and_the_files_written_with_it(tmp_path, monkeypatch, capsys):
@@ -260,7 +263,8 @@ def test_analyze_prints_the_check_verdict_it_wrote(passed, tmp_path, monkeypatch
     assert lines[0] == (f"check: {'PASS' if passed else 'FAIL'} at N = 6 assumed modes (converged; "
                         "phase margin >= 30 deg, gain margin >= 6 dB, 1-sample delay)")
     assert lines[1:-1] == [f"  - {p}" for p in problems]
-    assert lines[-1] == "wrote results/analyze/pole_map.png, results/analyze/analysis.json"
+    assert lines[-1] == ("wrote results/analyze/pole_map.png, results/analyze/analysis.json, "
+                         "results/analyze/report.html")
 
 
 @pytest.mark.slow
@@ -332,7 +336,8 @@ def test_a_failed_tune_leaks_no_warnings_and_plots_what_it_has(tmp_path, monkeyp
     assert [f"{w.filename}: {w.message}" for w in caught
             if re.search(r"matplotlib|distributed|dask|tune\.py", w.filename)] == []
     assert "Warning" not in err and "warn" not in err.lower()
-    assert _wrote(out) == "wrote t/tune_report.json, t/uncertainty.toml, t/convergence.png"
+    assert _wrote(out) == ("wrote t/tune_report.json, t/uncertainty.toml, t/convergence.png, "
+                           "t/report.html")
     assert not (tmp_path / "t" / "tuned.toml").exists()
 
 
