@@ -243,6 +243,13 @@ class LoopVerdict:
         continues from, hub motion, or a controller/sensor state)."""
         return self.names.worst_pole_description
 
+    def figures(self) -> dict[str, Any]:
+        """The loop's verdict as a JSON-ready row: point, loop, stable and the margins
+        (``analysis.json``'s ``check.verdicts``, the notebook's table)."""
+        return {"point": self.point, "loop": self.loop, "stable": self.stable,
+                "gain_margin_db": self.gain_margin_db, "phase_margin_deg": self.phase_margin_deg,
+                "delay_margin_s": self.delay_margin_s, "lag_margin_s": self.lag_margin_s}
+
 
 class LazyVerdicts(Sequence):
     """The verdicts of one row of the convergence table, each computed when first read.
@@ -422,6 +429,16 @@ class CheckResult:
             lines.append(f"FAILED ({len(self.failures)} problem(s)):")
             lines += [f"  - {f}" for f in self.failures]
         return "\n".join(lines)
+
+    def _repr_html_(self) -> str:
+        """The verdict first, then each loop's margins (the tables of ``report.html``)."""
+        from flexdesign.htmlreport import result_html
+
+        return result_html("check", {"check": {
+            "passed": self.passed, "failures": list(self.failures), "converged": self.converged,
+            "modes_used": self.modes_used, "min_phase_margin_deg": self.min_phase_margin_deg,
+            "min_gain_margin_db": self.min_gain_margin_db, "delay_samples": self.delay_samples,
+            "verdicts": [v.figures() for v in self.verdicts]}}, title="CheckResult")
 
     def convergence_table(self) -> str:
         """The convergence table as text: one line per N and loop."""

@@ -80,6 +80,20 @@ class CompareResult:
         """The comparison table (:func:`compare_markdown`)."""
         return compare_markdown(self)
 
+    def as_dict(self) -> dict[str, Any]:
+        """What ``compare.json`` holds: the duration, the uncertainty runs, a row per law."""
+        return {"duration_s": self.duration_s, "uncertainty": self.uncertainty,
+                "laws": list(self.rows)}
+
+    def _repr_html_(self) -> str:
+        """Each law's verdict, the laws side by side and their runs (as ``report.html``)."""
+        from flexdesign.htmlreport import result_html
+        from flexdesign.htmlview import figure
+
+        fig = figure(compare_plot(self), alt="the compared laws' nominal runs: tracking error, tip "
+                     "deflection and voltage", caption="the nominal runs")
+        return result_html("compare", self.as_dict(), figures=[fig], title="CompareResult")
+
 
 def _item(base: ParameterSet, text: str, *, shaper: str | None,
           base_dir: Path | None) -> CompareItem:
@@ -356,9 +370,7 @@ def write_compare(result: CompareResult, out_dir: str | Path) -> list[Path]:
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"duration_s": result.duration_s, "uncertainty": result.uncertainty,
-           "laws": list(result.rows)}
-    paths = [write_json(out / "compare.json", doc),
+    paths = [write_json(out / "compare.json", result.as_dict()),
              write_atomic(out / "compare.md", compare_markdown(result).encode()),
              save_figure(compare_plot(result), out / "compare.png")]
     return paths

@@ -208,11 +208,7 @@ def check_data(chk: CheckResult) -> dict[str, Any]:
                   "lag_margin_note": ("the largest first-order lag at the plant input, beyond "
                                       "the drive's own tau_e, with which every loop still "
                                       "passes; per loop in convergence.rows"),
-                  "verdicts": [{"point": v.point, "loop": v.loop, "stable": v.stable,
-                                "gain_margin_db": v.gain_margin_db,
-                                "phase_margin_deg": v.phase_margin_deg,
-                                "delay_margin_s": v.delay_margin_s,
-                                "lag_margin_s": v.lag_margin_s} for v in chk.verdicts]},
+                  "verdicts": [v.figures() for v in chk.verdicts]},
             "convergence": _convergence_json(chk)}
 
 

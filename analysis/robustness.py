@@ -374,6 +374,15 @@ class RobustnessResult:
         """P(failed): the check fails or the simulation diverges (NaN: no run evaluated)."""
         return self.report["probabilities"]["failed"]["probability"]
 
+    def _repr_html_(self) -> str:
+        """The probabilities first, then the metrics' histograms (as ``report.html``)."""
+        from flexdesign.htmlreport import result_html
+        from flexdesign.htmlview import figure
+
+        fig = figure(metric_histograms_plot(self.batch.table), alt="histograms of the metrics "
+                     "over the runs", caption="the metrics over the uncertainty runs")
+        return result_html("robustness", self.report, figures=[fig], title="RobustnessResult")
+
     def summary(self) -> str:
         """Readable summary: runs evaluated, each probability with its 95 % interval, the five
         most influential parameters."""

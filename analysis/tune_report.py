@@ -98,6 +98,16 @@ class TuneResult:
             return None
         return self.base.with_overrides(nest_overrides(self.best["values"]))
 
+    def _repr_html_(self) -> str:
+        """The verdict and the tuned variables first, then the search's convergence (as
+        ``report.html``)."""
+        from flexdesign.htmlreport import result_html
+        from flexdesign.htmlview import figure
+
+        fig = figure(convergence_plot(self), alt="the best objective and violation against the "
+                     "evaluations", caption="the search's convergence")
+        return result_html("tune", self.report, figures=[fig], title="TuneResult")
+
     def summary(self) -> str:
         """Readable summary: the tuned gains; start vs tuned per scenario (objective term,
         metrics, smallest margins, N used, verdict); evaluations, stop reason, wall time."""

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from flexdesign.derivation import assumed_modes, beam, controller, smoothing
 from flexdesign.derivation.errors import ParameterError
-from flexdesign.derivation.result import FAILS, HOLDS, HOLDS_WITH_CORRECTION, CheckResult
+from flexdesign.derivation.result import FAILS, HOLDS, HOLDS_WITH_CORRECTION, CheckResult, proof_sections
 
 __all__ = [
     "CHECKS",
@@ -24,6 +24,8 @@ __all__ = [
     "report_entries",
     "MD_NAME",
     "JSON_NAME",
+    "ProofReport",
+    "proof_sections",
 ]
 
 MD_NAME = "proof_report.md"
@@ -57,8 +59,18 @@ CHECKS: tuple[Callable[[], CheckResult], ...] = (
 """Every check, in paper order (model, controller, proof, smoothing)."""
 
 
+class ProofReport(tuple):
+    """The results of :func:`run_checks` (a tuple of :class:`CheckResult`, in paper order) that
+    shows itself in a notebook: a verdict per check, then the table of ``report.html``."""
+
+    def _repr_html_(self) -> str:
+        from flexdesign.htmlview import repr_html
+
+        return repr_html("ProofReport", proof_sections(report_entries(self)))
+
+
 def run_checks(*, progress: Callable[[int, int, str], None] | None = None
-               ) -> tuple[CheckResult, ...]:
+               ) -> ProofReport:
     """Run all checks in :data:`CHECKS`.
 
     Parameters
@@ -70,8 +82,8 @@ def run_checks(*, progress: Callable[[int, int, str], None] | None = None
 
     Returns
     -------
-    tuple of CheckResult
-        One result per check, in paper order.
+    ProofReport
+        One result per check, in paper order (a tuple).
     """
     results = []
     for i, check in enumerate(CHECKS):
@@ -81,7 +93,7 @@ def run_checks(*, progress: Callable[[int, int, str], None] | None = None
         results.append(check())
     if progress is not None:
         progress(len(CHECKS), len(CHECKS), "")
-    return tuple(results)
+    return ProofReport(results)
 
 
 def report_entries(results: tuple[CheckResult, ...]) -> list[dict]:

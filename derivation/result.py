@@ -6,9 +6,10 @@ computes. Its verdict is one of :data:`STATUSES`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
-__all__ = ["HOLDS", "FAILS", "HOLDS_WITH_CORRECTION", "STATUSES", "CheckResult", "verdict"]
+__all__ = ["HOLDS", "FAILS", "HOLDS_WITH_CORRECTION", "STATUSES", "CheckResult", "verdict",
+           "proof_sections"]
 
 HOLDS = "holds"
 FAILS = "fails"
@@ -53,6 +54,27 @@ class CheckResult:
             raise ValueError(
                 f"check {self.id!r}: a correction is required exactly when status is not 'holds'"
             )
+
+    def _repr_html_(self) -> str:
+        """The verdict, then the paper's statement, what was derived and the note."""
+        from flexdesign.htmlview import repr_html
+
+        return repr_html(f"check {self.id}", proof_sections([asdict(self)], columns=(
+            "equations", "status", "statement", "result", "correction", "note")))
+
+
+def proof_sections(entries: list[dict], *, columns: tuple[str, ...] = ("id", "equations", "status",
+                                                                       "note")) -> list:
+    """The sections of a proof report's ``entries`` (the fields of :class:`CheckResult`, as
+    ``proof_report.json`` holds them), verdicts first: what ``report.html`` of ``flexdesign
+    verify``, the proof report's and one check's repr show."""
+    from flexdesign.htmlview import Verdict, section, table
+
+    verdicts = [Verdict(e.get("status") != FAILS, f"{e.get('id')} (eq. "
+                        f"{', '.join(map(str, e.get('equations', [])))}): {e.get('status')}")
+                for e in entries]
+    return [section("Verdicts", verdicts=verdicts),
+            section("The checks", tables=[table(entries, columns=columns)])]
 
 
 def verdict(printed_ok: bool, corrected_ok: bool) -> str:

@@ -83,6 +83,20 @@ class ExperimentResult:
     metrics: dict[str, object]
     voltage: VoltageSignal | None = None
 
+    def _repr_html_(self) -> str:
+        """The paper's experiment: its claims about Figure 3 checked, the metrics and Figure 3;
+        one law's run: its metrics and figure (the sections of ``report.html``)."""
+        from .htmlreport import result_html
+        from .htmlview import figure
+        from .plots import figure3_plot, run_plot
+
+        paper = "adaptive" in self.runs and len(self.runs) > 1
+        run = self.runs["adaptive"] if paper else next(iter(self.runs.values()))
+        fig = (figure3_plot if paper else run_plot)(run, self.params)
+        return result_html("reproduce" if paper else "run", self.metrics, title="ExperimentResult",
+                           figures=[figure(fig, alt=f"{run.controller}'s run in the layout of the "
+                                           "paper's Figure 3", caption="Figure 3 of this run")])
+
     def summary(self) -> str:
         """What ran, the comparison table (worst dwell/move values per controller), how the
         figures move with N + 2 modes (when the runs were repeated so), and the wall time of

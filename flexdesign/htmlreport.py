@@ -43,6 +43,7 @@ from .htmlview import (
     format_value,
     json_tables,
     render,
+    repr_html,
     section,
     table,
     transposed,
@@ -50,7 +51,8 @@ from .htmlview import (
 from .metrics import METRICS
 from .params import ParameterSet, effective_config
 
-__all__ = ["KINDS", "PROVENANCE", "REPORT", "Kind", "folder_kind", "report_html", "write_report"]
+__all__ = ["KINDS", "PROVENANCE", "REPORT", "Kind", "folder_kind", "report_html", "result_html",
+           "write_report"]
 
 #: The page's file name in its folder.
 REPORT = "report.html"
@@ -96,7 +98,8 @@ CAPTIONS: dict[str, str] = {
 @dataclass(frozen=True)
 class Kind:
     """A kind of result folder: the file that marks it, its page's title and description, and
-    ``sections(folder, doc)``, its own sections (``doc``: the marker file's JSON), verdicts first."""
+    ``sections(doc, folder)``, its own sections (``doc``: the marker file's JSON; ``folder`` None
+    for a result in memory, whose figures the caller gives), verdicts first."""
 
     name: str
     marker: str
@@ -112,8 +115,11 @@ def _read_json(path: Path) -> Any:
         raise ParameterError(f"{path}: not readable as JSON ({exc})") from None
 
 
-def _figures(folder: Path, names: Sequence[str] | None = None) -> list[Figure]:
-    """The folder's PNG figures (``names`` in that order, else every PNG), with their captions."""
+def _figures(folder: Path | None, names: Sequence[str] | None = None) -> list[Figure]:
+    """The folder's PNG figures (``names`` in that order, else every PNG), with their captions
+    (none without a folder: a result in memory)."""
+    if folder is None:
+        return []
     paths = ([folder / n for n in names if (folder / n).is_file()] if names is not None
              else sorted(folder.glob("*.png")))
     out = []
@@ -144,7 +150,7 @@ def _estimates(controllers: Mapping[str, Mapping[str, Any]]) -> list[Table]:
                   caption="estimates at the end of the run")] if found else []
 
 
-def _run_sections(folder: Path, doc: dict) -> list[Section]:
+def _run_sections(doc: dict, folder: Path | None) -> list[Section]:
     controllers = doc.get("controllers", {})
     law = doc.get("law", next(iter(controllers), "?"))
     head = section("Verdict", verdicts=[Verdict(None, f"{law}: {format_value(doc.get('duration_s'))} s "
@@ -155,7 +161,7 @@ def _run_sections(folder: Path, doc: dict) -> list[Section]:
             section("Settings", tables=json_tables(doc, skip=("controllers",)))]
 
 
-def _reproduce_sections(folder: Path, doc: dict) -> list[Section]:
+def _reproduce_sections(doc: dict, folder: Path | None) -> list[Section]:
     claims = claim_verdicts(doc)
     said = {True: "reproduced", False: "NOT reproduced", None: "not decidable"}
     verdicts = [Verdict(c.holds, f"Figure 3({c.claim.panels}), the paper: {c.claim.statement} -- "
@@ -188,7 +194,7 @@ def _check_verdicts(check: Mapping[str, Any]) -> list[Verdict]:
     return [head, *(Verdict(False, f) for f in check.get("failures", []))]
 
 
-def _check_sections(folder: Path, doc: dict) -> list[Section]:
+def _check_sections(doc: dict, folder: Path | None) -> list[Section]:
     check = doc.get("check", {})
     out = [section("Verdict", verdicts=_check_verdicts(check),
                    tables=[table(check.get("verdicts", []), caption="each loop at the N used")])]
@@ -214,7 +220,7 @@ def _probability_verdicts(probabilities: Mapping[str, Any]) -> list[Verdict]:
     return out
 
 
-def _robustness_sections(folder: Path, doc: dict) -> list[Section]:
+def _robustness_sections(doc: dict, folder: Path | None) -> list[Section]:
     verdicts = [Verdict(doc.get("errors", 0) == 0, f"{doc.get('evaluated')} of {doc.get('runs')} "
                         f"runs evaluated, {doc.get('errors', 0)} errors"),
                 *_probability_verdicts(doc.get("probabilities", {}))]
@@ -223,7 +229,7 @@ def _robustness_sections(folder: Path, doc: dict) -> list[Section]:
             section("Details", tables=json_tables(doc, skip=("probabilities",)))]
 
 
-def _compare_sections(folder: Path, doc: dict) -> list[Section]:
+def _compare_sections(doc: dict, folder: Path | None) -> list[Section]:
     laws = doc.get("laws", [])
     verdicts = [Verdict(row.get("check_passed"), f"{row.get('label')}: check "
                         f"{'passes' if row.get('check_passed') else 'fails'} at N = "
@@ -239,17 +245,22 @@ def _compare_sections(folder: Path, doc: dict) -> list[Section]:
             section("Details", tables=json_tables(doc, skip=("laws",)))]
 
 
-def _tune_sections(folder: Path, doc: dict) -> list[Section]:
-    best = doc.get("best")
-    verdicts = [Verdict(best is not None, "a gain set passed every scenario's check: tuned.toml"
-                        if best is not None else "no gain set passed every scenario's check")]
-    links = [(n, n) for n in ("tuned.toml", "uncertainty.toml") if (folder / n).is_file()]
-    return [section("Verdict", verdicts=verdicts, links=links),
+def _tune_sections(doc: dict, folder: Path | None) -> list[Section]:
+    final = doc.get("final")
+    verdicts = [Verdict(final is not None, "tuned: a gain set met every constraint on every scenario"
+                        + (f" (improvement {format_value(doc.get('improvement'))})" if final else "")
+                        if final is not None else "no gain set met every constraint on every scenario "
+                        "within the budget, the start included")]
+    links = [(n, n) for n in ("tuned.toml", "uncertainty.toml") if folder and (folder / n).is_file()]
+    variables = doc.get("variables", {})
+    tables = [table([{"variable": k, **v} for k, v in variables.items()],
+                    caption="the tuned variables")] if variables else []
+    return [section("Verdict", verdicts=verdicts, tables=tables, links=links),
             section("Figures", figures=_figures(folder)),
-            section("Details", tables=json_tables(doc))]
+            section("Details", tables=json_tables(doc, skip=("variables",)))]
 
 
-def _identify_sections(folder: Path, doc: dict) -> list[Section]:
+def _identify_sections(doc: dict, folder: Path | None) -> list[Section]:
     keys = doc.get("keys", {})
     unidentifiable = set(doc.get("unidentifiable", []))
     verdicts = [Verdict(k not in unidentifiable, f"{k} = {format_value(e.get('estimate'))} +- "
@@ -260,19 +271,17 @@ def _identify_sections(folder: Path, doc: dict) -> list[Section]:
                          + ("white" if w.get("white") else "NOT white")
                          + f" (p = {format_value(w.get('p_value'))})")
                  for c, w in doc.get("whiteness", {}).items() if isinstance(w, Mapping) and w.get("counts")]
-    links = [("identified.toml", "identified.toml")] if (folder / "identified.toml").is_file() else []
+    links = [("identified.toml", "identified.toml")] if folder and (folder / "identified.toml").is_file() \
+        else []
     return [section("Verdicts", verdicts=verdicts, links=links),
             section("Figures", figures=_figures(folder)),
             section("Details", tables=json_tables(doc))]
 
 
-def _verify_sections(folder: Path, doc: Any) -> list[Section]:
-    entries = doc if isinstance(doc, list) else doc.get("checks", [])
-    verdicts = [Verdict(e.get("status") != "fails", f"{e.get('id')} (eq. "
-                        f"{', '.join(map(str, e.get('equations', [])))}): {e.get('status')}")
-                for e in entries]
-    return [section("Verdicts", verdicts=verdicts),
-            section("The checks", tables=[table(entries, columns=("id", "equations", "status", "note"))])]
+def _verify_sections(doc: Any, folder: Path | None) -> list[Section]:
+    from .derivation.result import proof_sections
+
+    return proof_sections(doc if isinstance(doc, list) else doc.get("checks", []))
 
 
 #: The kinds of result folder, found by their marker file (the first that is there).
@@ -302,6 +311,22 @@ KINDS: tuple[Kind, ...] = (
     Kind("verify", "proof_report.json", "flexdesign verify: the paper's derivation and proof",
          "Every check of the theory layer, machine-checked.", _verify_sections),
 )
+
+
+#: Sections a notebook's repr leaves out (the page shows them): it is a compact view.
+_NOT_IN_REPR = ("Details", "Settings")
+
+
+def result_html(kind: str, doc: Any, *, figures: Sequence[Figure] = (), title: str = "") -> str:
+    """The ``_repr_html_`` of a result in memory: what the page of a ``kind`` folder (a name of
+    :data:`KINDS`) shows first, built from ``doc`` (what the folder's JSON would hold) by the same
+    sections and templates, without its details; ``figures`` (one where it helps) after them."""
+    found = next(k for k in KINDS if k.name == kind)
+    sections = [s for s in found.sections(doc, None) if s.title not in _NOT_IN_REPR]
+    sections = [s for s in sections if s.verdicts or s.tables or s.links]
+    if figures:
+        sections.append(section("", id="figure", figures=figures))
+    return repr_html(title or found.title, sections)
 
 
 def folder_kind(folder: str | Path) -> Kind:
@@ -357,7 +382,7 @@ def report_html(folder: str | Path) -> str:
     doc = _read_json(folder / kind.marker) if kind.marker.endswith(".json") else \
         _read_json(folder / "metrics.json")
     prov = _read_json(folder / PROVENANCE) if (folder / PROVENANCE).is_file() else {}
-    sections = kind.sections(folder, doc)
+    sections = kind.sections(doc, folder)
     if links := _links(folder):
         sections.append(section("Linked", links=links))
     files = sorted(p.name + ("/" if p.is_dir() else "") for p in folder.iterdir()

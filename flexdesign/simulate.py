@@ -87,6 +87,18 @@ class SimulationResult:
     def __getitem__(self, name: str) -> np.ndarray:
         return self.signals[name]
 
+    def _repr_html_(self) -> str:
+        """What ran, then a row per signal: its unit, range and final value."""
+        from .htmlview import Verdict, repr_html, section, table
+
+        head = Verdict(None, f"{self.controller}, {self.mode}: {len(self.t)} samples, "
+                       f"t = {self.t[0]:g} .. {self.t[-1]:g} s, integrated in {self.wall_time_s:.3g} s")
+        rows = [{"signal": k, "unit": self.units.get(k, ""), "min": float(np.nanmin(v)),
+                 "max": float(np.nanmax(v)), "final": float(v[-1])}
+                for k, v in self.signals.items() if np.isfinite(v).any()]
+        return repr_html("SimulationResult", [section("", id="run", verdicts=[head],
+                                                      tables=[table(rows)])])
+
 
 def _check_bounds(t: np.ndarray, values: Mapping[str, np.ndarray]) -> None:
     """Raise SimulationDiverged at the first non-finite or out-of-bound sample."""

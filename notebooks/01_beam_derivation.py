@@ -157,4 +157,12 @@ display(Math(r"w''(0,t) = " + sp.latex(am.root_curvature)))
 # %%
 ident = assumed_modes.clamped_modal_identities()
 print(ident)
-print(assumed_modes.check_modal_identities().status)
+result = assumed_modes.check_modal_identities()
+print(result.status)
+
+# %% [markdown]
+# Every check returns a result that shows itself: its verdict, the paper's statement, what was
+# derived and how.
+
+# %%
+result

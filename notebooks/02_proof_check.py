@@ -135,4 +135,23 @@ for check in (
 # The same list `flexdesign verify` writes to `proof_report.md` / `proof_report.json`:
 
 # %%
-print("\n".join(report.summary_lines(report.run_checks())))
+proof = report.run_checks()
+print("\n".join(report.summary_lines(proof)))
+
+# %% [markdown]
+# In a notebook the list shows itself: a verdict per check, then the table (the page
+# `flexdesign verify` writes as `report.html` shows the same).
+
+# %%
+proof
+
+# %% [markdown]
+# ## The numeric check of the same law
+# What the proof cannot settle, the check of `flexdesign check` does on the linearised loop: the
+# paper's gains at N = 3 assumed modes, its verdict first, then each loop's margins.
+
+# %%
+from flexdesign.analysis.check import check_stability
+from flexdesign.params import load_params
+
+check_stability(load_params(), modes=3)

@@ -37,6 +37,10 @@ def test_notebook_executes(path):
     printed = "".join(o.get("text", "") for o in outputs if o.get("output_type") == "stream")
     for line in EXPECTED_LINES[path.stem]:
         assert line in printed, f"{path.name} does not print {line!r}"
+    # and the results display themselves (their _repr_html_: the verdict first)
+    html = "".join(o.get("data", {}).get("text/html", "") for o in outputs)
+    for text in EXPECTED_HTML[path.stem]:
+        assert text in html, f"{path.name} does not display {text!r}"
 
 
 #: Lines each notebook must print, typed here: the verdicts of the checks (from the paper's
@@ -61,4 +65,14 @@ EXPECTED_LINES = {
         "holds-with-correction  adaptation_law_23",
         "23 checks: 14 hold, 7 hold with correction, 2 fail",
     ],
+}
+
+#: What each notebook's displayed results show (HTML), typed here from the same verdicts.
+EXPECTED_HTML = {
+    "01_beam_derivation": ["<strong>check clamped_modal_identities</strong>",
+                           '<span class="badge">PASS</span> clamped_modal_identities'],
+    "02_proof_check": ["<strong>ProofReport</strong>",
+                       '<span class="badge">FAIL</span> residual_set_40 (eq. 40): fails',
+                       "<strong>CheckResult</strong>",
+                       '<span class="badge">FAIL</span> stability check at N = 3 assumed modes (fixed N'],
 }
