@@ -36,7 +36,7 @@ if "OPENBLAS_NUM_THREADS" not in os.environ:  # see the module docstring
 
 TESTS = Path(__file__).resolve().parent
 if str(TESTS) not in sys.path:
-    sys.path.insert(0, str(TESTS))  # pins.py (the labelled regression pins), wheelhouse.py
+    sys.path.insert(0, str(TESTS))  # pins.py (the labelled regression pins), wheelhouse.py, htmlparts.py
 
 ALLOWED_SKIPS = TESTS / "allowed_skips.txt"
 _SKIPPED: list[tuple[str, str]] = []

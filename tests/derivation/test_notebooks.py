@@ -72,7 +72,8 @@ EXPECTED_HTML = {
     "01_beam_derivation": ["<strong>check clamped_modal_identities</strong>",
                            '<span class="badge">PASS</span> clamped_modal_identities'],
     "02_proof_check": ["<strong>ProofReport</strong>",
-                       '<span class="badge">FAIL</span> residual_set_40 (eq. 40): fails',
+                       '<span class="badge">FAIL</span> residual_set_40 (eq. 39, 40): fails',
+                       '<span class="badge">FAIL</span> asymptotic_conclusion (eq. 26, 36): fails',
                        "<strong>CheckResult</strong>",
                        '<span class="badge">FAIL</span> stability check at N = 3 assumed modes (fixed N'],
 }
