@@ -22,9 +22,10 @@ import io
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
+
+from .cache import memoize
 
 __all__ = ["Figure", "Section", "Table", "Verdict", "figure", "format_value", "json_tables",
            "render", "repr_html", "section", "table", "transposed"]
@@ -195,7 +196,7 @@ def figure(source: bytes | str | Path | Any, *, alt: str, caption: str = "",
     return Figure(f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}", alt, caption)
 
 
-@lru_cache(maxsize=1)
+@memoize("htmlview.environment", holds="the Jinja2 environment of the package's templates", maxsize=1)
 def _environment():
     import jinja2
 
