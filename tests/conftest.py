@@ -36,7 +36,8 @@ if "OPENBLAS_NUM_THREADS" not in os.environ:  # see the module docstring
 
 TESTS = Path(__file__).resolve().parent
 if str(TESTS) not in sys.path:
-    sys.path.insert(0, str(TESTS))  # pins.py (the labelled regression pins), wheelhouse.py, htmlparts.py
+    # pins.py (the labelled regression pins), wheelhouse.py, htmlparts.py, browser.py
+    sys.path.insert(0, str(TESTS))
 
 ALLOWED_SKIPS = TESTS / "allowed_skips.txt"
 _SKIPPED: list[tuple[str, str]] = []
