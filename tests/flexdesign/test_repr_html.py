@@ -51,3 +51,20 @@ def test_a_law_s_experiment_shows_its_verdict_its_metrics_and_its_figure():
     assert rows["dwell_error_max_rad"]["pd_strain"] == "none"        # 1 s: the first move only
     ((src, alt),) = page.images
     assert src.startswith("data:image/png;base64,") and "Figure 3" in alt
+
+
+@pytest.mark.slow  # the paper's three laws, 3 s each (one move, one dwell), with N + 2 modes
+def test_the_paper_s_experiment_shows_its_claims_about_figure3_first_then_figure3():
+    from flexdesign.experiment import run_experiment
+    from flexdesign.figure3 import claim_verdicts
+
+    result = run_experiment(load_params(), duration=3.0)
+    page = Html(result._repr_html_())
+    assert page.order[0] == "verdicts"
+    claims = claim_verdicts(result.metrics)
+    assert [cls for cls, _ in page.verdicts] == [
+        {True: "pass", False: "fail", None: "info"}[c.holds] for c in claims]
+    assert all(c.claim.statement in text and c.figures in text
+               for c, (_, text) in zip(claims, page.verdicts, strict=True))
+    ((src, alt),) = page.images
+    assert src.startswith("data:image/png;base64,") and alt.startswith("adaptive's run in the layout")
