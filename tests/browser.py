@@ -29,8 +29,11 @@ __all__ = ["Browser", "PageLoad", "chromium"]
 _PROBE = """(() => ({
   images: Array.from(document.images).map(i => ({alt: i.alt, complete: i.complete,
     width: i.naturalWidth, height: i.naturalHeight, src: i.src.slice(0, 40)})),
-  sections: Array.from(document.querySelectorAll('section')).map(s => ({id: s.id,
-    heading: (s.querySelector('h2') || {}).textContent || ''})),
+  sections: Array.from(document.querySelectorAll('section')).map(s => {
+    const h = s.querySelector('h2'), heading = h ? h.textContent : '';
+    return {id: s.id, heading: heading, body: s.innerText.length - heading.length,
+            shown: s.getBoundingClientRect().height > 0};
+  }),
   links: Array.from(document.links).map(a => a.getAttribute('href')),
   title: document.title,
   width: document.documentElement.scrollWidth, height: document.documentElement.scrollHeight,
@@ -46,7 +49,8 @@ def chromium() -> str | None:
 class PageLoad:
     """What loading one page gave: its console errors (console.error, uncaught exceptions, the
     browser's own error log: a resource that failed to load, a blocked request), its images
-    (``alt``, ``complete``, natural ``width``/``height``), its sections (``id``, ``heading``),
+    (``alt``, ``complete``, natural ``width``/``height``), its sections (``id``, ``heading``,
+    ``body``: the length of the text under the heading, ``shown``: laid out with a height),
     its links and the screenshot's path."""
 
     url: str

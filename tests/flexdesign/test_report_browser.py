@@ -117,6 +117,21 @@ def shots(tmp_path_factory) -> Path:
     return folder
 
 
+#: The sections each kind of page must have (their ids), besides the verdicts first and how it was
+#: run last.
+SECTIONS = {
+    "run": {"metrics", "figures", "settings"},
+    "reproduce": {"figure-3", "metrics", "figures", "settings"},
+    "check": {"convergence-in-the-number-of-modes"},
+    "analyze": {"convergence-in-the-number-of-modes", "figures", "details"},
+    "robustness": {"figures", "details"},
+    "tune": {"figures", "details"},
+    "compare": {"the-laws-side-by-side", "details"},
+    "identify": {"figures", "details"},
+    "verify": {"the-checks"},
+}
+
+
 def _png_size(path: Path) -> tuple[int, int]:
     data = path.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path}: not a PNG"
@@ -135,7 +150,7 @@ def test_the_browser_check_sees_console_errors_broken_images_and_sections(browse
     assert "console: boom" in got.errors
     assert any("missing.png" in e and "ERR_FILE_NOT_FOUND" in e for e in got.errors)
     assert [i["alt"] for i in got.broken_images] == ["truncated", "missing"]
-    assert got.sections == [{"id": "verdict", "heading": "Verdict"}]
+    assert [(s["id"], s["heading"], s["body"]) for s in got.sections] == [("verdict", "Verdict", 0)]
 
 
 def test_every_kind_of_folder_is_covered():
@@ -161,6 +176,8 @@ def test_each_kind_of_report_opens_cleanly_in_chromium(kind, folders, browser, s
     ids = [s["id"] for s in page.sections]
     assert ids[0] in ("verdict", "verdicts") and ids[-1] == "run-details"
     assert page.sections[0]["heading"].startswith(("Verdict", "Verdicts"))
+    assert SECTIONS[kind] <= set(ids), SECTIONS[kind] - set(ids)
+    assert all(s["shown"] and s["body"] > 0 for s in page.sections), page.sections  # none empty
     nav = [href[1:] for href in page.links if href.startswith("#")]
     assert nav == ids
     assert page.title == folder_kind(folder).title
