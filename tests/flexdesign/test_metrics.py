@@ -15,8 +15,10 @@ from flexdesign.analysis.tune import parse_tune_spec
 from flexdesign.batch import BatchOptions, run_batch, simulation_columns
 from flexdesign.controllers import LAWS
 from flexdesign.experiment import run_law
-from flexdesign.metrics import METRICS, Metric, table_metrics, tunable_names
+from flexdesign.metrics import METRICS, Metric, run_context, table_metrics, tip_metrics, tunable_names
 from flexdesign.params import load_preset
+from flexdesign.simulate import SimulationResult
+from flexdesign.trajectory import reference, segments
 
 BASE = load_preset()
 DURATION = 1.0
@@ -91,3 +93,41 @@ def test_an_undefined_figure_is_nan_in_the_table_and_unknown_in_the_tables():
     assert curvature.worst(None) is None and math.isnan(curvature.column_value(None, None))
     assert settling.worst([0.5, None]) is None and settling.unknown == "not settled"
     assert settling.worst([0.5, 0.7]) == 0.7
+
+
+def test_the_residual_window_opens_0_2_s_after_a_move_and_closes_with_the_dwell():
+    """A step-shaped tip (no decaying sine: tests/flexdesign/test_tip_metrics.py has that one):
+    40 mm through every move, a 30 mm swing that ends 5 ms before the window opens, a 5 mm
+    burst from 5 ms after it, then plateaus 50 um either side of the 1 mm band."""
+    h, duration = BASE.sensors.period, 6.0
+    t = np.arange(int(round(duration / h))) * h
+    dwells = segments(BASE.trajectory, duration).dwells
+    assert len(dwells) == 2
+    w = np.full_like(t, 0.040)                         # the moves: larger than anything below
+    settle_at = (0.6, 0.8)                             # s after the move, per dwell (1 s)
+    for (a, b), ts in zip(dwells, settle_at, strict=True):
+        tau = t - a
+        inside = (t >= a) & (t < b)
+        w[inside] = 0.0
+        w[inside & (tau >= 0.05) & (tau < 0.195)] = -0.030  # before the window: not residual
+        w[inside & (tau >= 0.205) & (tau < 0.25)] = 0.005   # the largest |w| in the window
+        w[inside & (tau >= 0.25) & (tau < ts)] = -1.05e-3   # just outside the band
+        w[inside & (tau >= ts)] = 0.95e-3                   # just inside it, to the dwell's end
+    theta_d = reference(BASE.trajectory, t)[0]
+    run = SimulationResult(t=t, signals={"theta": theta_d.copy(), "theta_d": theta_d, "w_tip": w},
+                           controller="synthetic", mode="sampled", wall_time_s=0.0,
+                           compile_time_s=0.0)
+    m = tip_metrics(run, BASE)
+    assert m["tip_residual_vibration_m"] == [0.005, 0.005]
+    assert m["tip_settling_time_s"] == pytest.approx(list(settle_at), abs=1.5 * h)
+    # a tip that leaves the band again in the last sample of a dwell has not settled in it
+    last = np.flatnonzero(t < dwells[1][1])[-1]
+    w[last] = -1.05e-3
+    m = tip_metrics(run, BASE)
+    assert m["tip_settling_time_s"][0] == pytest.approx(settle_at[0], abs=1.5 * h)
+    assert m["tip_settling_time_s"][1] is None
+    # the batch column counts a dwell that did not settle as the dwell's length
+    settling = METRICS["tip_settling_time_s"]
+    assert settling.worst(m["tip_settling_time_s"]) is None
+    assert settling.column_value(m["tip_settling_time_s"], run_context(run, BASE)) == (
+        BASE.trajectory.t_f - BASE.trajectory.t_m)
