@@ -88,3 +88,30 @@ def test_a_tuned_config_of_lqg_names_run_not_the_papers_experiment():
     # tuned.toml's comment names the command that runs it: reproduce refuses any other law
     assert _run_command(LQG) == "run"
     assert _run_command(load_preset()) == "reproduce"
+
+
+@pytest.mark.parametrize("n_design", [1, 2])
+def test_the_delayed_design_is_the_undelayed_one_acting_on_the_predicted_state(n_design):
+    """One sample of computation delay (x[k+1] = A x[k] + B u[k-1]) with no weight on the delayed
+    voltage: the optimal u[k] is the undelayed regulator's on the state u[k] reaches,
+    z[k+1] = F z[k] + G u[k-1] (F, G the undelayed model of z = [x; x_e]), so
+    K_delay = K [F, G] and the delayed loop's poles are the undelayed ones and the origin."""
+    def design(delay):
+        params = LQG.with_overrides({"controller": {"N_design": n_design, "design_delay": delay}})
+        return lqg_design(design_context(params), law_config(params))
+
+    now, late = design(False), design(True)
+    nx = now.A.shape[0]
+    np.testing.assert_array_equal(late.A, now.A)                  # the same plant model
+    assert late.A_z.shape == (nx + 2, nx + 2) and now.A_z.shape == (nx + 1, nx + 1)
+    predicted = now.K @ np.column_stack([now.A_z, now.B_z])        # on [x; x_e; u_prev]
+    want = np.concatenate([predicted[:nx], predicted[nx + 1:], predicted[nx:nx + 1]])
+    np.testing.assert_allclose(late.K, want, rtol=1e-6, atol=1e-9 * np.abs(want).max())
+    poles = np.sort_complex(np.asarray(late.regulator_poles, dtype=complex))
+    origin = np.argmin(np.abs(poles))
+    assert abs(poles[origin]) < 1e-8
+    rest = np.delete(poles, origin)
+    want_poles = np.asarray(now.regulator_poles, dtype=complex)
+    cost = np.abs(rest[:, None] - want_poles[None, :])
+    assert np.all(cost.min(axis=1) < 1e-6) and np.all(cost.min(axis=0) < 1e-6)
+    assert np.all(np.abs(want_poles) < 1.0)
