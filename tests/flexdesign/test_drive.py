@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 from flexdesign.analysis.linearize import linearise
-from flexdesign.closedloop import sampled_loop, structure_key
+from flexdesign.closedloop import controller_system, design_context, sampled_loop, structure_key
 from flexdesign.controllers import INPUTS, Inputs, get_law
 from flexdesign.controllers.base import parameter_symbols
 from flexdesign.controllers.loader import law_config
+from flexdesign.controllers.lqg import lqg_design
 from flexdesign.errors import ParameterError, RenamedKeyWarning
 from flexdesign.experiment import controller_metrics
 from flexdesign.params import key_info, load_params, load_preset
@@ -204,6 +205,57 @@ def test_the_anti_windup_stops_the_integrators_at_the_limit_only():
         frozen_e_int.append(held[0] == 0.0)
     assert any(frozen_e_int) and not all(frozen_e_int)
 
+
+
+@pytest.mark.parametrize("delay", [True, False])
+def test_the_lqg_anti_windup_feeds_the_filter_the_applied_voltage_and_holds_the_integral(delay):
+    """The LQG law's update with and without a 7 V limit, evaluated at hand-picked states (the
+    run at the limit is tests/flexdesign/test_lqg.py's): below the limit the same; at it the
+    voltage unchanged, the filter (u_prev, or the prediction without the delay state) driven by
+    the applied voltage's linear part, the integral x_e held exactly when a step of it would push
+    u further past the limit (u falls by K_e h e per step: K_e e (u - u_a) < 0)."""
+    lqg = load_params(HERE.parents[1] / "examples" / "controllers" / "lqg.toml").with_overrides(
+        {"controller": {"design_delay": delay}})
+    u_max = 7.0
+    free, lim = (controller_system(p) for p in (lqg, lqg.with_overrides({"drive": {"u_max": u_max}})))
+    assert [v.name for v in lim.parameters] == [v.name for v in free.parameters] + ["u_max"]
+    np.testing.assert_array_equal(lim.p0[:-1], free.p0)            # one design, limit or not
+    states = [v.name for v in free.states]
+    i_e = states.index("x_e_int")
+    k_e = free.p0[[v.name for v in free.parameters].index("K_e")]
+    h = lqg.sensors.period
+    b = lqg_design(design_context(lqg), law_config(lqg)).B
+    n_filter = b.size
+
+    def step(system, x, e):
+        u = system.input_vector({"theta": e, "theta_d": 0.0, "theta_d_dot": 0.0})
+        nxt, out = system.function()(0.0, x, u, system.p0)
+        return np.asarray(nxt).ravel(), float(out[0])
+
+    seen = set()
+    for push, e in ((0.0, 1e-4), (25.0, 1e-4), (25.0, -1e-4), (-25.0, 1e-4), (-25.0, -1e-4)):
+        x = np.zeros(len(states))
+        x[i_e] = -push / k_e                                       # u_lin = ... - K_e x_e
+        (want, u), (got, u_lim) = step(free, x, e), step(lim, x, e)
+        assert u_lim == u                                          # the drive limits it, not the law
+        excess = u - min(u_max, max(-u_max, u))
+        if excess == 0.0:
+            np.testing.assert_array_equal(got, want)
+            seen.add("below")
+            continue
+        assert abs(u) > u_max + 10.0 and np.sign(u) == np.sign(push)
+        assert want[i_e] == x[i_e] + h * e                         # the law without a limit
+        held = k_e * e * excess < 0
+        assert got[i_e] == (x[i_e] if held else want[i_e])
+        seen.add("held" if held else "integrating")
+        if delay:   # u_prev takes the linear part of the applied voltage; the prediction is u_prev's
+            i_u = states.index("x_u_prev")
+            assert got[i_u] == pytest.approx(want[i_u] - excess, rel=1e-12, abs=1e-12)
+            np.testing.assert_array_equal(got[:n_filter], want[:n_filter])
+        else:       # the prediction takes it: A x_hat + B (u_lin - excess)
+            np.testing.assert_allclose(got[:n_filter], want[:n_filter] - b * excess,
+                                       rtol=1e-12, atol=1e-12 * abs(excess) * np.abs(b).max())
+    assert seen == {"below", "held", "integrating"}
 
 def test_saturation_winds_the_estimates_up_without_the_anti_windup():
     """The paper's gains ask for 175 V in the first move; at 8 V the estimates of the law without
