@@ -110,6 +110,36 @@ def test_resume_after_an_interrupted_run_equals_the_uninterrupted_run(tmp_path, 
                   resume=True, progress=False)
 
 
+
+def test_a_resume_is_refused_by_the_fingerprint_when_only_a_value_differs(tmp_path):
+    """The refusal by the manifest's fingerprint alone: the same number of runs and chunks (the
+    manifest's other fields agree), a value, an option or the manifest's digest changed (the
+    resume above also changes the run count, which the manifest tells by itself)."""
+    import json
+
+    runs = [{"plant.F_C": BASE.plant.F_C * f} for f in (0.9, 1.1)]
+    options = BatchOptions(duration=0.05, chunk_size=1)
+    done = run_batch(BASE, runs, options=options, out_dir=tmp_path, progress=False)
+    manifest = tmp_path / "chunks" / "manifest.json"
+    parts = sorted(p.name for p in (tmp_path / "chunks").glob("part-*.parquet"))
+    assert parts == ["part-0000000.parquet", "part-0000001.parquet"]
+    again = run_batch(BASE, runs, options=options, out_dir=tmp_path, resume=True, progress=False)
+    assert (again.chunks_reused, again.chunks_computed) == (2, 0)   # the same batch: reused
+    assert tables_identical(again.table, done.table)
+    other_value = [runs[0], {"plant.F_C": BASE.plant.F_C * 1.1000001}]
+    for other, opts in ((other_value, options),
+                        (runs, BatchOptions(duration=0.06, chunk_size=1))):
+        with pytest.raises(ParameterError, match="resume: .*manifest.json was written by another "
+                                                 "batch \\(other inputs\\)"):
+            run_batch(BASE, other, options=opts, out_dir=tmp_path, resume=True, progress=False)
+    saved = json.loads(manifest.read_text())
+    assert saved["runs"] == 2 and saved["chunk_size"] == 1
+    manifest.write_text(json.dumps(saved | {"fingerprint": "0" * 64}))  # a foreign manifest
+    with pytest.raises(ParameterError, match="written by another batch"):
+        run_batch(BASE, runs, options=options, out_dir=tmp_path, resume=True, progress=False)
+    # nothing was computed or removed by the refusals
+    assert sorted(p.name for p in (tmp_path / "chunks").glob("part-*.parquet")) == parts
+
 @pytest.mark.slow
 def test_a_dask_worker_that_dies_costs_only_its_chunk(tmp_path, serial):
     log, marker = tmp_path / "log", tmp_path / "marker"
