@@ -317,3 +317,31 @@ def test_a_windows_export_still_validates_here(tmp_path, capsys):
     assert folders == {PLATFORMS[host_platform()].folder(2), "win64"}
     capsys.readouterr()
     assert main(["validate-fmu", str(fmu), "--duration", "1"]) == 0, capsys.readouterr()
+
+
+def test_a_resume_with_another_value_of_an_option_exits_2_before_any_work(
+        tmp_path, capsys, monkeypatch, interrupted_study):
+    """A real robustness study interrupted at its second chunk, resumed by the command line (the
+    study folder's own check is tests/flexdesign/test_study.py's): an option given again with
+    another value, or one the study was started without, is refused naming it and the saved
+    value, and leaves the folder as it was; given again with its saved value it resumes."""
+    spec = _write(tmp_path / "spec.toml", 'runs = 2\nseed = 5\n[plant.F_C]\ndistribution = '
+                  '"uniform"\nrelative = true\nlow = 0.9\nhigh = 1.1\n')
+    out = tmp_path / "r"
+    assert main(["robustness", "--uncertainty", str(spec), "--seed", "3", "--duration", "0.05",
+                 "--no-linear", "--chunk-size", "1", "--out", str(out)]) == 130
+    capsys.readouterr()
+    before = {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert "study.json" in before
+    for argv, named in ((["--seed", "4"], r"--seed differ .*seed: saved 3; given 4"),
+                        (["--duration", "0.1", "--seed", "3"],   # --seed as saved: not named
+                         r"--resume: --duration differ .*\(duration: saved 0\.05; given 0\.1\)"),
+                        (["--check-modes", "run"], r"--check-modes differ .*check_modes: not given")):
+        err = _bad_input(["robustness", "--resume", str(out), *argv], capsys)
+        assert re.search(named, err), err
+        assert "start a new study" in err
+        assert {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    real, _ = interrupted_study
+    monkeypatch.setattr(batch, "run_chunk", real)
+    assert main(["robustness", "--resume", str(out), "--seed", "3", "--duration", "0.05"]) == 0
+    assert json.loads((out / "robustness.json").read_text())["runs"] == 2
