@@ -130,3 +130,41 @@ def test_the_converged_check_equals_the_reference(name, monkeypatch):
             _same(a, b)
     # every figure of the convergence table as printed
     assert fast.convergence_table() == ref.convergence_table()
+
+
+def test_a_point_takes_an_earlier_points_analysis_only_when_its_loops_are_the_same(monkeypatch):
+    """Rows of one N of the robust gain set (tests/analysis/test_check_lazy.py counts a whole
+    check of the paper's gains, against LuGre friction): with the preset's Stribeck velocity the
+    friction slope at the peak velocity (1.47 rad/s) is the dwell's, so the two points share one
+    analysis per loop; with a Stribeck velocity of 1 rad/s it is
+    F_V - 2 F_SC v / v_s^2 exp(-(v / v_s)^2) there, the points differ, and each has its own
+    analysis: the reference computation's figures at its own point."""
+    calls = []
+    eigen = check.eigen_margins
+
+    def counted(*a, **k):
+        calls.append(1)
+        return eigen(*a, **k)
+
+    monkeypatch.setattr(check, "eigen_margins", counted)
+    figures = ("stable", *TOL)
+
+    def by_point(row):
+        return {(v.point, v.loop): v for v in row.verdicts}
+
+    shared = by_point(check._eigen_rows(ROBUST, 4, **KW)(4))
+    loops = {loop for _, loop in shared}
+    assert len(calls) == len(loops) and len(shared) == 2 * len(loops)
+    for loop in loops:
+        a, b = shared["dwell", loop], shared["peak_velocity", loop]
+        assert [getattr(a, f) for f in figures] == [getattr(b, f) for f in figures]
+    calls.clear()
+    stribeck = ROBUST.with_overrides({"plant": {"theta_dot_s": 1.0}})
+    own = by_point(check._eigen_rows(stribeck, 4, **KW)(4))
+    n_own = len(calls)
+    ref = by_point(check._sweep_rows(stribeck, 4, **KW)(4))
+    for key, v in own.items():
+        _same(v, ref[key])
+    assert n_own == 2 * len(loops)
+    assert any(abs(own["dwell", loop].phase_margin_deg - own["peak_velocity", loop].phase_margin_deg)
+               > 10 * TOL["phase_margin_deg"] for loop in loops)
