@@ -164,6 +164,43 @@ MUTATIONS: tuple[Mutation, ...] = (
              "if m.phase_margin_deg is not None and m.phase_margin_deg < min_pm:",
              "if m.phase_margin_deg is not None and m.phase_margin_deg < min_pm - 10.0:",
              (T + "analysis/test_check.py", T + "analysis/test_verdicts_near_thresholds.py")),
+    # -- issue 26, item 11: rules that one test only caught ---------------------------------------
+    Mutation("tip-residual-window-opens-at-0.1s", "metrics", ("flexdesign/metrics.py",),
+             "TIP_RESIDUAL_DELAY_S = 0.2", "TIP_RESIDUAL_DELAY_S = 0.1",
+             (T + "flexdesign/test_tip_metrics.py::"
+              "test_residual_vibration_settling_and_tip_error_equal_the_closed_forms",
+              T + "flexdesign/test_metrics.py::"
+              "test_the_residual_window_opens_0_2_s_after_a_move_and_closes_with_the_dwell")),
+    Mutation("tip-settling-band-2mm", "metrics", ("flexdesign/metrics.py",),
+             "TIP_SETTLING_BAND_M = 1e-3", "TIP_SETTLING_BAND_M = 2e-3",
+             (T + "flexdesign/test_tip_metrics.py::"
+              "test_residual_vibration_settling_and_tip_error_equal_the_closed_forms",
+              T + "flexdesign/test_metrics.py::"
+              "test_the_residual_window_opens_0_2_s_after_a_move_and_closes_with_the_dwell")),
+    Mutation("resume-takes-a-changed-option", "studies", ("flexdesign/study.py",),
+             "if k not in may_change and (k not in saved or saved[k] != v))",
+             "if k not in may_change and k not in saved)",
+             (T + "flexdesign/test_study.py::test_study_folder_keeps_the_inputs_and_checks_a_resume",
+              T + "flexdesign/test_cli_bad_input.py::"
+              "test_a_resume_with_another_value_of_an_option_exits_2_before_any_work")),
+    Mutation("resume-ignores-the-fingerprint", "studies", ("flexdesign/study.py",),
+             'if not isinstance(state, dict) or state.get("fingerprint") != fingerprint_:',
+             "if not isinstance(state, dict):",
+             (T + "flexdesign/test_study.py::test_state_of_another_run_is_refused",
+              T + "flexdesign/test_batch.py::"
+              "test_a_resume_is_refused_by_the_fingerprint_when_only_a_value_differs")),
+    Mutation("check-shares-points-that-differ", "check", ("analysis/check.py",),
+             "and families[j][1].same_loops(family)), k))", "), k))",
+             (T + "analysis/test_check_lazy.py::"
+              "test_identical_points_share_their_analysis_and_nothing_else",
+              T + "analysis/test_check_eigen.py::"
+              "test_a_point_takes_an_earlier_points_analysis_only_when_its_loops_are_the_same")),
+    Mutation("lqg-design-delay-leaks-u", "controller", ("flexdesign/controllers/lqg.py",),
+             "b_z[nx] = 1.0", "b_z[nx], b_z[:nx] = 1.0, b",
+             (T + "flexdesign/test_lqg.py::"
+              "test_closed_loop_poles_of_the_design_model_are_the_dlqr_and_dlqe_poles",
+              T + "analysis/test_lqg.py::"
+              "test_the_delayed_design_is_the_undelayed_one_acting_on_the_predicted_state")),
     Mutation("robustness-check-failures-not-counted", "robustness", ("analysis/robustness.py",),
              'failed |= out["check_failed"]', "failed |= False",
              (T + "analysis/test_robustness_rules.py",
