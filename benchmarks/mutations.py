@@ -201,6 +201,13 @@ MUTATIONS: tuple[Mutation, ...] = (
               "test_closed_loop_poles_of_the_design_model_are_the_dlqr_and_dlqe_poles",
               T + "analysis/test_lqg.py::"
               "test_the_delayed_design_is_the_undelayed_one_acting_on_the_predicted_state")),
+    Mutation("lqg-anti-windup-condition-inverted", "controller", ("flexdesign/controllers/lqg.py",),
+             'x_e = ca.if_else(p["K_e"] * e * excess < 0, t["x_e"], t["x_e"] + t["step"])',
+             'x_e = ca.if_else(p["K_e"] * e * excess > 0, t["x_e"], t["x_e"] + t["step"])',
+             (T + "flexdesign/test_lqg.py::"
+              "test_the_anti_windup_keeps_the_filter_on_the_plant_at_the_voltage_limit",
+              T + "flexdesign/test_drive.py::"
+              "test_the_lqg_anti_windup_feeds_the_filter_the_applied_voltage_and_holds_the_integral")),
     Mutation("robustness-check-failures-not-counted", "robustness", ("analysis/robustness.py",),
              'failed |= out["check_failed"]', "failed |= False",
              (T + "analysis/test_robustness_rules.py",
