@@ -51,7 +51,8 @@ when it is first read (:class:`LazyVerdicts`): a window of the convergence study
 first figure that moves, so the rows below the N used are mostly never analysed unless the table
 is read (``flexdesign check`` prints it, so it reads them all).  And a point whose loops equal
 those of an earlier point to the bit (:meth:`~flexdesign.analysis.truncation.LoopFamily.same_loops`:
-the dwell and the peak velocity, for every built-in configuration) takes that point's analysis
+the dwell and the peak velocity of the paper's law; not of pd_strain and lqg, whose Coulomb
+feed-forward tanh(theta_d_dot/gamma_ff) has another slope at the two) takes that point's analysis
 and lag margins instead of computing them again.  A fixed-N check truncates the cap
 model too, so its verdicts are those of a converged check with the same cap at that N, bit for
 bit.  The reference computation - a linearisation per N and margins from frequency sweeps

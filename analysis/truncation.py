@@ -172,7 +172,8 @@ class LoopFamily:
         modal frequencies and sampling (what :meth:`loops` and :meth:`linear_model`'s loops are
         computed from).  The two operating points of the check often are: with the link
         undeformed at both and a friction slope that differs by nothing the linearisation keeps,
-        the dwell and the peak velocity give the same loops for every built-in configuration."""
+        the dwell and the peak velocity give the same loops for the paper's law (not for pd_strain
+        and lqg: the slope of their feed-forward tanh(theta_d_dot/gamma_ff) differs there)."""
         def systems(f: LoopFamily) -> list:
             out = [f.model.plant, f.model.controller, f.model.loop,
                    None if f.sampled is None else f.sampled.loop]
