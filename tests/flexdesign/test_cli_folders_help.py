@@ -28,7 +28,7 @@ DEFAULT_OUT = {"reproduce": "results/reproduce", "run": "results/run", "verify":
                "tune": "results/tune", "compare": "results/compare",
                "export-fmu": "results/export-fmu/closed-loop.fmu",
                "export-ssp": "results/export-ssp/closed-loop.ssp", "excite": "results/excite",
-               "identify": "results/identify"}
+               "identify": "results/identify", "export-c": "results/export-c"}
 REQUIRED = {"export-fmu": ["--kind", "closed-loop"],
             "identify": ["--data", "rig.csv", "--estimate", "plant.F_C"]}
 SPEC = ('runs = 4\nseed = 2\n[plant.F_C]\ndistribution = "uniform"\nrelative = true\nlow = 0.9\n'
