@@ -229,7 +229,7 @@ def crossovers(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float = 0.0, *, d
     poles, closed_poles : ndarray, optional
         Eigenvalues of A and of A - B C / (1 + D), when known (``poles`` is computed when only
         ``closed_poles`` is given): L at the candidates then follows from them
-        (:func:`_pole_zero_response`) instead of linear solves.
+        (``_pole_zero_response``) instead of linear solves.
 
     Returns
     -------

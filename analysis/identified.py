@@ -211,7 +211,7 @@ def _mode(m) -> dict[str, float]:
 def uncertainty_text(ident: Identification, params: ParameterSet, *, runs: int = 100,
                      seed: int = 0) -> str:
     """An uncertainty spec of the identified keys: normals at the estimates with the standard
-    errors, truncated at :data:`TRUNCATION_SE` errors and inside each key's admissible range,
+    errors, truncated at ``TRUNCATION_SE`` errors and inside each key's admissible range,
     drawn together with the fit's correlations (the spec's ``[correlation]`` table, a Gaussian
     copula); the keys the data cannot determine are left out (named)."""
     names = [k.key for k in ident.keys]

@@ -189,7 +189,7 @@ def sample_expressions(loop: SampledLoop,
 
 
 def sample_function(loop: SampledLoop, symbols: tuple[str, ...]) -> ca.Function:
-    """The model of one sample (:func:`sample_expressions`) compiled with its Jacobian."""
+    """The model of one sample (``sample_expressions``) compiled with its Jacobian."""
     def build() -> ca.Function:
         f, jac = sample_expressions(loop, symbols)
         return compile_function(f, what=f"the identification model, N = {loop.plant.n_modes}",
@@ -412,7 +412,8 @@ def predicted_errors(params: ParameterSet, *, t: np.ndarray, u: np.ndarray,
     """Predicted standard errors of ``keys`` for an open-loop experiment with voltage ``u`` at
     times ``t`` (the controller's samples), from the Fisher information of the model at the
     configured values and noise levels, the arm starting at rest (its initial state estimated
-    with the keys, as :func:`identify` does).  Infinite for a key the signal does not excite."""
+    with the keys, as :func:`~flexdesign.analysis.identify.identify` does).  Infinite for a key
+    the signal does not excite."""
     loop = sampled_loop(params, ideal=True)
     est = estimation_keys(params, keys, loop=loop)
     rec = RigLog(np.asarray(t, float), np.asarray(u, float), np.zeros(len(t)), np.zeros(len(t)),

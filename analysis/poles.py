@@ -245,8 +245,9 @@ class PoleNames:
     (:func:`mode_poles`): more than the verdict, margins and convergence of the check need
     (the eigenvalues alone), so the check holds this object and its failure texts and
     :attr:`flexdesign.analysis.check.LoopVerdict.worst_pole` read it only when they are read.
-    It offers the attributes of :class:`LoopAnalysis` that name poles (``modes``, ``worst_pole``,
-    ``worst_pole_description``), with the same values as :func:`analyse_loop` on the same
+    It offers the attributes of :class:`~flexdesign.analysis.margins.LoopAnalysis` that name
+    poles (``modes``, ``worst_pole``, ``worst_pole_description``), with the same values as
+    :func:`~flexdesign.analysis.margins.analyse_loop` on the same
     matrices.
 
     Parameters
@@ -260,7 +261,7 @@ class PoleNames:
     dt : float
         Sampling period of a sampled loop (0: continuous).
     energy : ModalEnergy, optional
-        As in :func:`analyse_loop`.
+        As in :func:`~flexdesign.analysis.margins.analyse_loop`.
     """
 
     def __init__(self, closed_a: np.ndarray, states: Sequence[str], *,

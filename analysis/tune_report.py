@@ -58,7 +58,7 @@ class TuneResult:
     report : dict
         Method, settings, initial and final evaluation per scenario, history, wall time.
     paths : tuple of Path
-        The files written (``out_dir`` of :func:`run_tune`; none without).
+        The files written (``out_dir`` of :func:`~flexdesign.analysis.tune.run_tune`; none without).
     """
 
     spec: TuneSpec

@@ -13,6 +13,7 @@ __all__ = ["HOLDS", "FAILS", "HOLDS_WITH_CORRECTION", "STATUSES", "CheckResult",
 HOLDS = "holds"
 FAILS = "fails"
 HOLDS_WITH_CORRECTION = "holds-with-correction"
+#: The statuses a check's result can have.
 STATUSES = (HOLDS, FAILS, HOLDS_WITH_CORRECTION)
 
 

@@ -27,9 +27,9 @@ as with ``"own"``).
 How it runs: runs are split into chunks of consecutive run indices (``BatchOptions.chunk_size``,
 by default :func:`flexdesign.study.chunk_size` of the runs and the backend's workers); a chunk is
 one task for a backend (:class:`SerialBackend`, :class:`ProcessBackend`,
-:class:`DaskBackend`).  In a worker, each run's structure (:func:`flexdesign.closedloop.
-structure_key`: N, estimator, delay, ...) selects a loop that is built and compiled once per
-process and cached; a run then costs its parameter vector and one call of
+:class:`DaskBackend`).  In a worker, each run's structure
+(:func:`flexdesign.closedloop.structure_key`: N, estimator, delay, ...) selects a loop that is
+built and compiled once per process and cached; a run then costs its parameter vector and one call of
 :meth:`flexdesign.simulate.CompiledLoop.run`, no rebuild and no Python per sample.  RK4 sub-steps:
 ``BatchOptions.substeps`` pins them for every run; by default each run uses
 :func:`flexdesign.closedloop.default_substeps` of its own values (part of its structure key), so a
@@ -152,7 +152,7 @@ class BatchOptions:
     controller : str, optional
         A law with the configured keys (default: each run's configured law).
     substeps : int, optional
-        RK4 sub-steps for every run (default: each run's own :func:`default_substeps`).
+        RK4 sub-steps for every run (default: each run's own :func:`~flexdesign.closedloop.default_substeps`).
     chunk_size : int, optional
         Runs per task (a part file each when writing to a folder); default
         :func:`flexdesign.study.chunk_size` of the number of runs and the backend's workers.
@@ -229,7 +229,8 @@ def _prepared_loop(params: ParameterSet, options: BatchOptions) -> tuple:
 
 def run_metrics(t: np.ndarray, signals: np.ndarray, params: ParameterSet,
                 controller: str | None = None) -> dict[str, float]:
-    """The metric columns of one run (signals array as :meth:`CompiledLoop.run` returns it):
+    """The metric columns of one run (signals array as
+    :meth:`~flexdesign.simulate.CompiledLoop.run` returns it):
     :func:`flexdesign.metrics.table_values` of the run."""
     law = law_for(params, controller)
     table = loop_signals(law)

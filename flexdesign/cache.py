@@ -129,7 +129,7 @@ class LruCache(Generic[V]):
 
     def get(self, key: tuple, build: Callable[[], V]) -> V:
         """The entry of ``key``, built by ``build()`` on a miss (and kept, evicting the least
-        recently used entry past :attr:`maxsize`); a hit returns the same object."""
+        recently used entry past ``maxsize``); a hit returns the same object."""
         if not isinstance(key, tuple):
             self._checked(key)
         with self._lock:

@@ -123,7 +123,7 @@ class FileReference:
 
     def expressions(self, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
         """theta_d, its rate and acceleration at ``t`` as CasADi expressions: the same
-        polynomial pieces as :meth:`__call__` (coefficients looked up by interval)."""
+        polynomial pieces as ``__call__`` (coefficients looked up by interval)."""
         x, c = self.poly.x, self.poly.c  # c[k, i]: coefficient of (t - x_i)^(deg - k)
         deg = c.shape[0] - 1
         i = ca.fmin(_index_expression(t, x, 0.0), x.size - 2)
@@ -260,7 +260,7 @@ class VoltageSignal:
         return self.u[np.clip(i, 0, self.t.size - 1)]
 
     def expression(self, t: ca.SX) -> ca.SX:
-        """u at ``t`` as a CasADi expression (the same hold as :meth:`__call__`)."""
+        """u at ``t`` as a CasADi expression (the same hold as ``__call__``)."""
         if self.t.size == 1:
             return ca.SX(float(self.u[0]))
         i = _index_expression(t, self.t, _SNAP)

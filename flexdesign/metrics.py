@@ -10,10 +10,11 @@ experiment), the batch engine's simulation columns and their units (:func:`table
 a figure is one entry in :data:`METRICS`.
 
 A law's estimates are not typed here: the final value of each estimate a built-in law reports
-(:attr:`flexdesign.controllers.Law.reported_estimates`, :data:`~flexdesign.controllers.
-BUILT_IN_ESTIMATES`) is a column ``<name>_hat_final`` (:func:`estimate_metrics`) and, in
-``metrics.json``, an entry of ``final_estimates``.  :func:`truncation_metrics` sets the figures
-beside those of the same runs with two more assumed modes.
+(:attr:`flexdesign.controllers.Law.reported_estimates`,
+:data:`~flexdesign.controllers.BUILT_IN_ESTIMATES`) is a column ``<name>_hat_final``
+(:func:`estimate_metrics`) and, in ``metrics.json``, an entry of ``final_estimates``.
+:func:`truncation_metrics` sets the figures beside those of the same runs with two more assumed
+modes.
 
 Tip metrics (per move and per dwell of the trajectory; l the link length, w(l) the tip
 deflection):

@@ -29,7 +29,8 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 class Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # exit 2 naming the option (no "argument" prefix)
+    def error(self, message: str) -> None:
+        """Exit 2 with ``message``, which names the option (without argparse's "argument")."""
         self.print_usage(sys.stderr)
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message.removeprefix('argument ')}\n")
 
@@ -47,7 +48,7 @@ def _typed(info: FieldInfo) -> Callable[[str], object]:
 
 
 #: The rules of the options that take a value (dest -> FieldInfo): :func:`add_option` gives each
-#: the type :func:`_typed` of its entry; the check's criteria are
+#: the type ``_typed`` of its entry; the check's criteria are
 #: :data:`flexdesign.schema.CHECK_CRITERIA`.
 RULES_OF: dict[str, FieldInfo] = {
     "duration": DURATION,

@@ -336,8 +336,8 @@ class Progress:
 
 
 def fraction_progress(enabled: bool | None = None) -> Callable[[str, float], None]:
-    """A ``progress(label, fraction)`` callback (e.g. for :func:`flexdesign.experiment.
-    run_experiment`): one :class:`Progress` per label, from 0 to 1."""
+    """A ``progress(label, fraction)`` callback (e.g. for
+    :func:`flexdesign.experiment.run_experiment`): one :class:`Progress` per label, from 0 to 1."""
     bars: dict[str, tuple[Progress, list[float]]] = {}
 
     def progress(label: str, fraction: float) -> None:

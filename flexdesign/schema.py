@@ -253,7 +253,8 @@ def check(where: str, info: FieldInfo, value: Any, *,
 
 def check_value(section: str, name: str, info: FieldInfo, value: Any, *,
                 error: type[ParameterError] = ParameterError) -> Any:
-    """:func:`check` of key ``name`` of table ``section`` (the message names ``section.name``)."""
+    """:func:`~flexdesign.schema.check` of key ``name`` of table ``section`` (the message names
+    ``section.name``)."""
     return check(f"{section}.{name}", info, value, error=error)
 
 

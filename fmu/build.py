@@ -59,7 +59,7 @@ TOOL_CACHE_ENV = "FLEXDESIGN_TOOL_CACHE"
 
 def tool_cache() -> Path:
     """Folder of built test tools and of the cross compilers' own caches (see
-    :data:`TOOL_CACHE_ENV`): unlike ``FLEXDESIGN_CACHE``, which CI makes fresh per run, it is
+    ``TOOL_CACHE_ENV``): unlike ``FLEXDESIGN_CACHE``, which CI makes fresh per run, it is
     kept, and everything in it is keyed by its sources or safe to share."""
     root = os.environ.get(TOOL_CACHE_ENV)
     return Path(root) if root else Path.home() / ".cache" / "flexdesign" / "tools"

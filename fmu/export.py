@@ -73,8 +73,11 @@ __all__ = [
 
 #: FMU kinds of the project (``flexdesign export-fmu --kind``).
 KINDS: tuple[str, ...] = ("closed-loop", "plant", "controller")
+#: FMI versions (``--fmi-version``).
 FMI_VERSIONS: tuple[int, ...] = (2, 3)
+#: Interfaces: Co-Simulation, Model Exchange (``--interface``).
 INTERFACES: tuple[str, ...] = ("cs", "me")
+#: Timings: the sampled digital controller, or continuous (``--timing``).
 TIMINGS: tuple[str, ...] = ("sampled", "continuous")
 #: Archive member holding the shipped in-process reference output.
 REFERENCE_MEMBER = "extra/org.flexdesign.reference/reference.csv"

@@ -99,7 +99,7 @@ class _Instance:
 
 class CoSimulationInstance(_Instance):
     """One instantiated, initialised Co-Simulation FMU (FMI 2.0 or 3.0) in step mode (parameters
-    as :class:`_Instance`, and ``start_time``, the start of the experiment)."""
+    as ``_Instance``, and ``start_time``, the start of the experiment)."""
 
     def __init__(self, unzipdir: Path, label: str, start_values: Mapping[str, float] | None,
                  log: list[str], *, start_time: float = 0.0) -> None:
@@ -177,7 +177,7 @@ class CoSimulationInstance(_Instance):
 
 class ModelExchangeInstance(_Instance):
     """One instantiated, initialised FMI 3.0 Model Exchange FMU in continuous-time mode
-    (parameters as :class:`_Instance`)."""
+    (parameters as ``_Instance``)."""
 
     def __init__(self, unzipdir: Path, label: str,
                  start_values: Mapping[str, float] | None, log: list[str]) -> None:

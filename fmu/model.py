@@ -363,8 +363,8 @@ def sampled_closed_loop(loop, *, identifier: str = "closed_loop") -> FmuModel:
 
 def sampled_plant(loop, *, identifier: str = "plant") -> FmuModel:
     """The plant of a sampled loop alone: inputs ``u`` [V] and ``tau_d`` [V] held over each step;
-    outputs the true signals the controller's sensors read (:data:`~flexdesign.closedloop.
-    MEASURED`), the tip deflection and the joint friction."""
+    outputs the true signals the controller's sensors read
+    (:data:`~flexdesign.closedloop.MEASURED`), the tip deflection and the joint friction."""
     from flexdesign.closedloop import MEASURED
 
     parts = loop.parts

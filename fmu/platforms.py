@@ -50,6 +50,7 @@ class Platform:
         return self.fmi2 if fmi_version == 2 else self.fmi3
 
 
+#: The platforms an FMU's binary can be built for, by name.
 PLATFORMS: dict[str, Platform] = {p.name: p for p in (
     Platform("x86_64-linux", "linux64", "x86_64-linux", ".so",
              "a C compiler (Debian: build-essential), or set CC"),

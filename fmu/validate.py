@@ -6,8 +6,8 @@
 * :func:`simulate_fmu_file` -- run an FMU with FMPy (Co-Simulation: the given communication step;
   Model Exchange: CVode or fixed-step Euler) after extracting it safely; FMI errors become
   :class:`~flexdesign.fmu.errors.FmuSimulationError` carrying the FMU's log.
-* :func:`compare_run` -- deviations of one FMU run from an in-process :class:`~flexdesign.fmu.reference.
-  Reference` at the instants both have.
+* :func:`compare_run` -- deviations of one FMU run from an in-process
+  :class:`~flexdesign.fmu.reference.Reference` at the instants both have.
 * :func:`validate_against_simulation` -- what ``flexdesign validate-fmu FILE`` runs, for every
   variant: the FMU says what it is (:data:`flexdesign.fmu.export.METADATA_MEMBER`), the matching in-process
   model is built from the configuration, and the FMU runs through FMPy (Co-Simulation:

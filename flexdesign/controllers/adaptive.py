@@ -9,7 +9,7 @@ forward-Euler rule over one sampling period):
 (state variables are named ``x_e_I``, ``x_s_hat``, ``x_J_h_hat``, ...).
 
 Equations (paper numbers), with e = theta - theta_d (14) and M_0 = EI_g w''(0) the root moment
-measured by the strain gauge (EI_g: the gauge's moment calibration, nominally EI):
+measured by the strain gauge (EI_g: the gauge's moment calibration, nominally EI)::
 
     s            = (e_dot + Lambda e) + k (e + Lambda e_I) - k_m M_0                    (15)
     e_I_dot      = e                                                                    (16)
