@@ -1,0 +1,49 @@
+"""The documentation site's command line guide (docs/cli.rst) is rendered from the parser: built
+alone with the site's own extension, it shows every command of :data:`flexdesign.cli.COMMANDS`
+with what its ``--help`` prints, so the guide and the command line cannot drift apart."""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+@pytest.fixture(scope="module")
+def cli_page(tmp_path_factory) -> str:
+    """docs/cli.rst built as text, alone, with the site's extensions; the warnings as errors."""
+    from sphinx.cmd.build import build_main
+
+    src, out = tmp_path_factory.mktemp("src"), tmp_path_factory.mktemp("out")
+    shutil.copy(DOCS / "cli.rst", src / "index.rst")
+    (src / "conf.py").write_text(
+        f"import sys\nsys.path.insert(0, {str(DOCS / '_ext')!r})\n"
+        "extensions = ['sphinx.ext.autodoc', 'numpydoc', 'flexdesign_cli']\n")
+    assert build_main(["-q", "-W", "-b", "text", str(src), str(out)]) == 0
+    sys.modules.pop("flexdesign_cli", None)  # the extension, imported from docs/_ext
+    return (out / "index.txt").read_text()
+
+
+def test_the_cli_page_shows_every_command_and_its_help(cli_page):
+    from flexdesign.cli import COMMANDS, _build_parser
+
+    parser = _build_parser()
+    assert "usage: flexdesign [-h]" in cli_page                 # the top-level help
+    for name, (_, _help, example, _options) in COMMANDS.items():
+        assert f'"flexdesign {name}"\n===' in cli_page, name    # its section's title
+        assert f"usage: flexdesign {name} [-h]" in cli_page, name
+        assert example.splitlines()[0] in cli_page, name
+    # every option of every command, as the parser has it
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    for name, p in sub.choices.items():
+        for action in p._actions:
+            for flag in action.option_strings:
+                assert flag in cli_page, (name, flag)
+    assert set(sub.choices) == set(COMMANDS)
+    # one section per command, and the module docstring's exit codes
+    assert cli_page.count("usage: flexdesign ") == len(COMMANDS) + 1
+    assert "Exit codes" in cli_page
