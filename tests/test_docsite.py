@@ -23,8 +23,13 @@ def cli_page(tmp_path_factory) -> str:
     (src / "conf.py").write_text(
         f"import sys\nsys.path.insert(0, {str(DOCS / '_ext')!r})\n"
         "extensions = ['sphinx.ext.autodoc', 'numpydoc', 'flexdesign_cli']\n")
-    assert build_main(["-q", "-W", "-b", "text", str(src), str(out)]) == 0
-    sys.modules.pop("flexdesign_cli", None)  # the extension, imported from docs/_ext
+    path = list(sys.path)
+    try:
+        assert build_main(["-q", "-W", "-b", "text", str(src), str(out)]) == 0
+    finally:  # conf.py put docs/_ext on the path and the extensions were imported from it
+        sys.path[:] = path
+        for name in ("flexdesign_cli", "flexdesign_api"):
+            sys.modules.pop(name, None)
     return (out / "index.txt").read_text()
 
 
@@ -47,3 +52,31 @@ def test_the_cli_page_shows_every_command_and_its_help(cli_page):
     # one section per command, and the module docstring's exit codes
     assert cli_page.count("usage: flexdesign ") == len(COMMANDS) + 1
     assert "Exit codes" in cli_page
+
+
+def _extension(name: str):
+    """A module of docs/_ext, imported from its file."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, DOCS / "_ext" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_bar_in_a_docstring_is_text_except_in_literals():
+    api = _extension("flexdesign_api")
+    lines = ["stable while |z| < 1 (``a|b`` kept, :math:`|x|` kept)", "", "Example::", "",
+             "    |a| literal", "", ">>> x | y", "", "back to |text|"]
+    api.escape_bars(None, "module", "m", None, {}, lines)
+    assert lines[0] == r"stable while \|z\| < 1 (``a|b`` kept, :math:`|x|` kept)"
+    assert lines[4] == "    |a| literal" and lines[6] == ">>> x | y"
+    assert lines[8] == r"back to \|text\|"      # a doctest block ends at a blank line
+
+
+def test_a_package_page_documents_its_classes_and_functions_not_its_data():
+    api = _extension("flexdesign_api")
+    public = api.reexported("flexdesign.controllers")
+    assert "Law" in public and "check_law" in public
+    assert "INPUTS" not in public and "LAWS" not in public   # data: with their #: comment
+    assert "flexdesign.controllers.base" in api.modules_of("flexdesign.controllers")
