@@ -258,16 +258,20 @@ def trajectory_function(f: ca.Function, n: int) -> ca.Function:
 
 
 def start_values(keys: Sequence[EstimatedKey], values: Sequence[float] | None = None) -> np.ndarray:
+    """The keys' values as an array: ``values``, or each key's start value."""
     return np.array([k.start for k in keys] if values is None else list(values), dtype=float)
 
 
 def rest_state(loop: SampledLoop, theta0: float) -> np.ndarray:
+    """The plant's state at rest at hub angle ``theta0``."""
     x0 = np.zeros(loop.n_plant)
     x0[0] = theta0
     return x0
 
 
 def check_record(record: RigLog, period: float) -> None:
+    """Raise :class:`~flexdesign.errors.ParameterError` unless ``record`` has at least 2 samples,
+    one every ``period`` s."""
     n = len(record)
     if n < 2:
         raise ParameterError(f"{record.name}: a log needs at least 2 samples, got {n}")
@@ -377,6 +381,9 @@ def covariance(keys: Sequence[EstimatedKey], jac: np.ndarray, n_theta: int, *,
 
 def unidentifiable_keys(keys: Sequence[EstimatedKey], estimate: np.ndarray, se: np.ndarray,
                     corr: np.ndarray) -> dict[str, str]:
+    """The keys the data do not determine (key -> why): a relative standard error above
+    ``IDENTIFY_MAX_RELATIVE_ERROR`` (the gauge offset excepted), with the key it is most
+    correlated with when that correlation exceeds 0.9."""
     out = {}
     for i, k in enumerate(keys):
         ref = abs(estimate[i]) if k.symbol != GAUGE_OFFSET else 0.0

@@ -28,9 +28,10 @@ root_doc = "index"
 exclude_patterns = ["_build"]
 nitpicky = True
 myst_heading_anchors = 3  # [text](#a-heading) as on GitHub
-autodoc_default_options = {"undoc-members": True}
 autodoc_member_order = "bysource"
-# autodoc documents the members; numpydoc's own member tables would list them twice
+# autodoc documents the members that have a docstring (numpydoc's own member tables would list
+# them twice); the fields of a dataclass are described once, in its Attributes section, and a
+# reference to one links to its class (_ext/flexdesign_api.py).
 numpydoc_show_class_members = False
 # No inventories of other projects can be fetched here (no intersphinx): names of the standard
 # library and of the dependencies are not checked, every name of flexdesign is.

@@ -29,6 +29,8 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 class Parser(argparse.ArgumentParser):
+    """The parser of the command line and of each subcommand: a bad option exits 2."""
+
     def error(self, message: str) -> None:
         """Exit 2 with ``message``, which names the option (without argparse's "argument")."""
         self.print_usage(sys.stderr)

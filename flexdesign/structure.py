@@ -43,6 +43,7 @@ _KEY_FIELDS = ("modes", "friction model", "voltage saturation", "drive lag", "ga
 
 
 def key_difference(a: tuple, b: tuple) -> str:
+    """The entries in which two structure keys differ, as ``name a vs b, ...``."""
     return ", ".join(f"{name} {x!r} vs {y!r}" for name, x, y in zip(_KEY_FIELDS, a, b, strict=True)
                      if x != y)
 

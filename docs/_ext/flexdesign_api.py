@@ -10,13 +10,15 @@
 - A name in a docstring is written as its module sees it (``:class:`Law``` in the module that
   defines ``Law``, ``:mod:`fmu``` for the subpackage), while the reference documents it where the
   user imports it (``flexdesign.controllers.Law``): a reference Sphinx cannot find is looked up in
-  Python from the module it stands in, and linked to where that same object is documented.
+  Python from the module it stands in, and linked to where that same object is documented (a
+  dataclass's field, described in its class's Attributes section, links to its class).
 - A ``|`` in a docstring is the text's own absolute value or norm (``|z| < 1``), never a reST
   substitution: it is escaped, except in literals, roles, doctests and literal blocks.
 """
 
 from __future__ import annotations
 
+import builtins
 import importlib
 import inspect
 import pkgutil
@@ -141,21 +143,26 @@ def _documented(env) -> dict[tuple[int, str], str]:
 def resolve_as_python_does(app, env, node: Element, contnode: Element):
     """``missing-reference``: the documented name of the object the target names in Python (or,
     for an attribute Python cannot look up, such as a dataclass field, its class's)."""
-    if node.get("refdomain") != "py":
-        return None
+    if node.get("refdomain") != "py" or hasattr(builtins, node["reftarget"].partition(".")[0]):
+        return None  # str, float, None, ...: Python's own
     target, module = node["reftarget"], node.get("py:module") or ""
     klass = node.get("py:class") or ""
     home = getattr(_resolved(f"{module}.{klass}"), "__module__", module) if klass else module
     documented, objects = _documented(env), env.get_domain("py").objects
+    found = []  # (name, type) candidates, the exact ones first
     for context in (f"{module}.{klass}", module, home, "flexdesign", ""):
         head, _, rest = f"{context}.{target}".strip(".").replace("..", ".").rpartition(".")
         for dotted, tail in ((f"{head}.{rest}".strip("."), ""), (head, rest)):  # the name, or its class's
             obj = _resolved(dotted) if dotted else None
             name = obj is not None and documented.get((id(obj), dotted.rpartition(".")[2]))
-            name = name and ".".join(filter(None, (name, tail)))
-            if name and name in objects:
-                return env.get_domain("py").resolve_xref(env, node["refdoc"], app.builder,
-                                                         node["reftype"], name, node, contnode)
+            if name:
+                found.append((".".join(filter(None, (name, tail))), node["reftype"]))
+                if tail and inspect.isclass(obj):  # a field described in its class's docstring
+                    found.append((name, "class"))
+    for name, reftype in sorted(found, key=lambda c: c[1] == "class" and node["reftype"] != "class"):
+        if name in objects:
+            return env.get_domain("py").resolve_xref(env, node["refdoc"], app.builder, reftype, name,
+                                                     node, contnode)
     return None
 
 

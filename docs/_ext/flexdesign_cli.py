@@ -17,8 +17,8 @@ from flexdesign_api import parsed
 from sphinx.application import Sphinx
 from sphinx.util.docutils import SphinxDirective
 
-#: The width the help is formatted to (argparse reads ``COLUMNS``), as in a wide terminal.
-WIDTH = 100
+#: The width the help is formatted to (argparse reads ``COLUMNS``), the width of the page's code blocks.
+WIDTH = 72
 
 
 def commands() -> Iterator[tuple[str, argparse.ArgumentParser]]:
