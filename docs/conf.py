@@ -27,6 +27,8 @@ source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 root_doc = "index"
 exclude_patterns = ["_build"]
 nitpicky = True
+# the default theme (alabaster), wide enough for a command's help (80 columns) and a signature
+html_theme_options = {"page_width": "1160px"}
 myst_heading_anchors = 3  # [text](#a-heading) as on GitHub
 autodoc_member_order = "bysource"
 # autodoc documents the members that have a docstring (numpydoc's own member tables would list

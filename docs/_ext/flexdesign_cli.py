@@ -18,7 +18,7 @@ from sphinx.application import Sphinx
 from sphinx.util.docutils import SphinxDirective
 
 #: The width the help is formatted to (argparse reads ``COLUMNS``), the width of the page's code blocks.
-WIDTH = 72
+WIDTH = 80
 
 
 def commands() -> Iterator[tuple[str, argparse.ArgumentParser]]:
