@@ -80,3 +80,12 @@ def test_a_package_page_documents_its_classes_and_functions_not_its_data():
     assert "Law" in public and "check_law" in public
     assert "INPUTS" not in public and "LAWS" not in public   # data: with their #: comment
     assert "flexdesign.controllers.base" in api.modules_of("flexdesign.controllers")
+
+
+def test_ci_builds_the_whole_site_with_warnings_as_errors():
+    ci = (DOCS.parent / ".ci" / "run").read_text()
+    assert "python3 -m sphinx -W --keep-going -q -b html docs " in ci
+    assert ci.index("-m sphinx") < ci.index("second=$(bash .ci/readme_command 2)")  # before the tests
+    for page in ("tutorial", "cli", "architecture", "api/index", "methods/check", "methods/tuning",
+                 "methods/robustness", "methods/fmus"):
+        assert page in (DOCS / "index.md").read_text(), page       # in the site's table of contents
