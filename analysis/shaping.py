@@ -17,8 +17,8 @@ vibration as it is.
 
 ``"residual"``: the mode the tip actually rings at after the moves of the nominal run (the
 configured law and sensors, unshaped, :data:`flexdesign.defaults.DURATION_S`): one damped mode
-fitted to the tip deflection over every dwell's ringing window (:func:`flexdesign.dwells.
-dwell_report`, :func:`flexdesign.ringdown.fit_ringdown`).  Where the hub sticks in the dwells --
+fitted to the tip deflection over every dwell's ringing window
+(:func:`flexdesign.dwells.dwell_report`, :func:`flexdesign.ringdown.fit_ringdown`).  Where the hub sticks in the dwells --
 every dwell of the paper's trajectory, for every built-in law with the static friction model --
 that is the clamped-hub mode (2.500 Hz, damping 0.0100 with the preset), which no law acting
 through a stuck hub can damp, whereas the loop's pole is that of the sliding loop (2.3-2.4 Hz,
@@ -31,18 +31,18 @@ examples/tuned_lqg.toml,examples/tuned_pd_strain.toml,examples/controllers/pid_n
 config with ``shaper_mode = "residual"``; measured 2026-12-22), loop / residual design, "-" where
 the loop's pole gives no shaper (EI for a damping above ~0.3, a ZVD too long for the dwell):
 
-=================  =======  ===========  ===========  ===========
-law                unshaped ZV           ZVD          EI
-=================  =======  ===========  ===========  ===========
-adaptive           3.91     2.36 / 3.52  - / 3.26     - / 3.23
-pd_strain          2.73     2.54 / 2.40  2.42 / 2.11  - / 2.09
-lqg                1.08     0.19 / 0.19  0.47 / 0.47  0.51 / 0.51
-checked_gains      2.48     2.00 / 2.07  1.65 / 1.73  1.59 / 1.71
-tuned_gains        1.28     0.37 / 0.29  0.39 / 0.42  0.44 / 0.45
-tuned_lqg          1.21     0.19 / 0.41  0.16 / 0.20  0.19 / 0.22
-tuned_pd_strain    2.18     0.79 / 1.09  0.55 / 0.67  0.53 / 0.65
-pid_notch (user)   2.11     2.05 / 2.49  1.93 / 2.64  - / 2.69
-=================  =======  ===========  ===========  ===========
+=================  ========  ===========  ===========  ===========
+law                unshaped  ZV           ZVD          EI
+=================  ========  ===========  ===========  ===========
+adaptive           3.91      2.36 / 3.52  - / 3.26     - / 3.23
+pd_strain          2.73      2.54 / 2.40  2.42 / 2.11  - / 2.09
+lqg                1.08      0.19 / 0.19  0.47 / 0.47  0.51 / 0.51
+checked_gains      2.48      2.00 / 2.07  1.65 / 1.73  1.59 / 1.71
+tuned_gains        1.28      0.37 / 0.29  0.39 / 0.42  0.44 / 0.45
+tuned_lqg          1.21      0.19 / 0.41  0.16 / 0.20  0.19 / 0.22
+tuned_pd_strain    2.18      0.79 / 1.09  0.55 / 0.67  0.53 / 0.65
+pid_notch (user)   2.11      2.05 / 2.49  1.93 / 2.64  - / 2.69
+=================  ========  ===========  ===========  ===========
 
 Of the 20 cases where both designs exist the residual one is better in 3, within 2 % in 3 (the
 lqg law's, whose pole is at 2.496 Hz) and worse in 14: the ringing

@@ -674,9 +674,9 @@ class SampledParts:
         ``plant_signals(xp, u, tau_d, p) -> signals``: the :data:`PLANT_SIGNALS`.
     rig_update, rig_start : casadi.Function
         The controller as it runs on the arm (:mod:`flexdesign.fmu.standalone`): ``update`` and
-        ``start`` fed with what the rig's I/O reads (``r``: :func:`flexdesign.sensors.
-        rig_reading_variables`, calibrated by ``c``: :func:`flexdesign.sensors.
-        rig_calibration_variables`) instead of the true signals; the same law block, update rule
+        ``start`` fed with what the rig's I/O reads (``r``:
+        :func:`flexdesign.sensors.rig_reading_variables`, calibrated by ``c``:
+        :func:`flexdesign.sensors.rig_calibration_variables`) instead of the true signals; the same law block, update rule
         and delay line, and no noise generator (the readings carry the noise): ``zr`` is z
         without the generator's states.  ``rig_update(r, zr, t_k, p, c[, r_k]) -> (zr_next,
         u_drive, signals)`` (``u_drive``: ``u_applied`` within the drive's limit, when it has
