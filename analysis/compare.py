@@ -7,8 +7,8 @@ Each item of a comparison is a law with its keys and, optionally, a shaper of th
   relative to that file;
 - either with ``+SHAPER`` (``lqg+zvd``): the reference shaped by ZV, ZVD or EI, designed from the
   item's own loop or run (``trajectory.shaper_mode``,
-  :func:`flexdesign.analysis.shaping.resolve_shaper`).  Unless the base configuration sets the design mode, the shaper is designed in
-  both of :data:`~flexdesign.analysis.shaping.SHAPER_MODES` as well
+  :func:`flexdesign.analysis.shaping.resolve_shaper`).  Unless the base configuration sets the design mode,
+  the shaper is designed in both of :data:`~flexdesign.analysis.shaping.SHAPER_MODES` as well
   (:func:`~flexdesign.analysis.shaping.shaper_designs`) and each design's nominal run is reported
   (``shaper_designs`` of the row: its frequency, damping and tip residual; the second table of
   ``compare.md``), so that the two designs are seen side by side for every law.

@@ -676,8 +676,8 @@ class SampledParts:
         The controller as it runs on the arm (:mod:`flexdesign.fmu.standalone`): ``update`` and
         ``start`` fed with what the rig's I/O reads (``r``:
         :func:`flexdesign.sensors.rig_reading_variables`, calibrated by ``c``:
-        :func:`flexdesign.sensors.rig_calibration_variables`) instead of the true signals; the same law block, update rule
-        and delay line, and no noise generator (the readings carry the noise): ``zr`` is z
+        :func:`flexdesign.sensors.rig_calibration_variables`) instead of the true signals; the same law
+        block, update rule and delay line, and no noise generator (the readings carry the noise): ``zr`` is z
         without the generator's states.  ``rig_update(r, zr, t_k, p, c[, r_k]) -> (zr_next,
         u_drive, signals)`` (``u_drive``: ``u_applied`` within the drive's limit, when it has
         one), ``rig_start(r, zr, p, c) -> zr0``.

@@ -8,8 +8,8 @@ double-precision run of the same configuration:
   relative to the signal's own range) -- the signal that drifts most names where the rounding
   accumulates (an adaptation integrator, a filter state with a pole near 1);
 * **closed loop**: the float controller drives the plant FMU at 1 kHz
-  (:func:`flexdesign.fmu.hil.hil_run`), and the run's figures (:data:`flexdesign.metrics.METRICS`: tracking, voltage
-  and tip) are compared with the double run's: the law survives when each is within
+  (:func:`flexdesign.fmu.hil.hil_run`), and the run's figures (:data:`flexdesign.metrics.METRICS`:
+  tracking, voltage and tip) are compared with the double run's: the law survives when each is within
   :data:`TOLERANCE` (1 %) of its double value.
 
 Where the rounding can accumulate is read off the law's own update: the **slow modes** of
