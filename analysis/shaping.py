@@ -19,8 +19,8 @@ vibration as it is.
 configured law and sensors, unshaped, :data:`flexdesign.defaults.DURATION_S`): one damped mode
 fitted to the tip deflection over every dwell's ringing window
 (:func:`flexdesign.dwells.dwell_report`, :func:`flexdesign.ringdown.fit_ringdown`).  Where the hub sticks
-in the dwells -- every dwell of the paper's trajectory, for every built-in law with the static friction model --
-that is the clamped-hub mode (2.500 Hz, damping 0.0100 with the preset), which no law acting
+in the dwells -- every dwell of the paper's trajectory, for every built-in law with the static
+friction model -- that is the clamped-hub mode (2.500 Hz, damping 0.0100 with the preset), which no law acting
 through a stuck hub can damp, whereas the loop's pole is that of the sliding loop (2.3-2.4 Hz,
 damping 0.12-0.19 for the lqg law).
 
