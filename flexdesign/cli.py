@@ -238,7 +238,7 @@ def _export_fmu(args: argparse.Namespace) -> int:
                              "has no controller, leave it out")
     path = export_kind(args.kind, load_params(args.config), out, **_given(
         args, fmi_version="fmi_version", interface="interface", timing="timing",
-        reference_duration="duration", platforms="platforms"))
+        reference_duration="duration", platforms="platforms", until_divergence="until_divergence"))
     _wrote([path, *compatibility_paths(path)], note=describe_fmu(path))
     return EXIT_OK
 
@@ -346,7 +346,8 @@ COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str, str, tuple[s
     "export-fmu": (_export_fmu, "export an FMU of the closed loop, the plant or the controller",
                    "flexdesign export-fmu --kind closed-loop --fmi-version 3 --interface me",
                    ("config", "kind", "fmi_version", "interface", "timing",
-                    "duration=the reference output shipped in the FMU", "platforms", _FMU_OUT)),
+                    "duration=the reference output shipped in the FMU", "until_divergence", "platforms",
+                    _FMU_OUT)),
     "compare": (_compare, "compare laws on the same arm: nominal run, converged check and, with an "
                 "uncertainty spec, failure probabilities on the same draws", "flexdesign compare --laws "
                 "examples/tuned_gains.toml,pd_strain,lqg+zvd --uncertainty examples/uncertainty.toml\n"

@@ -155,6 +155,9 @@ OPTIONS: dict[str, dict] = {
     "timing": _o(None, ("sampled", "continuous"), "closed loop and controller: the 1 kHz digital "
                  f"controller or the continuous one (default {D.FMU_TIMING})"),
     "file": _o(None, "FILE", "the FMU (exported by flexdesign export-fmu)", flag="file"),
+    "until_divergence": _o(bool, None, "a closed loop whose reference run diverges before --duration: "
+                           "ship the reference up to the divergence, with stopTime there (said in the "
+                           "output and the FMU's description), instead of exiting 1"),
     "platforms": _o(None, "{native,all,LIST}", "binaries to ship: this machine's (default), all, or a "
                     "comma-separated list of x86_64-linux, x86_64-windows, aarch64-linux, x86_64-darwin, "
                     "aarch64-darwin (mingw-w64, gcc-aarch64-linux-gnu, PyPI's ziglang); this "

@@ -35,8 +35,8 @@ from .params import ParameterSet
 from .schema import DURATION, FieldInfo, check
 from .system import SymbolicSystem, override_vector
 
-__all__ = ["SimulationResult", "CompiledLoop", "compiled_loop", "simulate", "simulate_system",
-           "BOUNDS"]
+__all__ = ["SimulationResult", "CompiledLoop", "check_bounds", "compiled_loop", "simulate",
+           "simulate_system", "BOUNDS"]
 
 #: Sane bounds; a signal beyond its bound (or NaN/inf) stops the run with SimulationDiverged
 #: (``s`` is the paper's law's sliding surface; a loop without it skips that bound).
@@ -88,7 +88,7 @@ class SimulationResult:
         return self.signals[name]
 
 
-def _check_bounds(t: np.ndarray, values: Mapping[str, np.ndarray]) -> None:
+def check_bounds(t: np.ndarray, values: Mapping[str, np.ndarray]) -> None:
     """Raise SimulationDiverged at the first non-finite or out-of-bound sample."""
     first: tuple[int, str] | None = None
     for name, bound in BOUNDS.items():
@@ -229,7 +229,7 @@ class CompiledLoop:
             # the last chunk may run past the duration: what happens there is not this run's (a
             # run must not depend on the chunk of the compiled loop, i.e. on what ran before)
             keep = min(self.chunk, n - j * self.chunk)
-            _check_bounds(t_all[sl][:keep], dict(zip(self._names, self._sig[:keep].T, strict=True)))
+            check_bounds(t_all[sl][:keep], dict(zip(self._names, self._sig[:keep].T, strict=True)))
             if keep == self.chunk and not np.all(np.isfinite(self._xp_next)):
                 bad = loop.states[int(np.argmax(~np.isfinite(self._xp_next)))].name
                 raise SimulationDiverged(f"simulation diverged before t = {t_all[sl][-1]:.4f} s: "
@@ -370,7 +370,7 @@ def _simulate_continuous(params: ParameterSet, *, controller: str | None, durati
     wall = time.perf_counter() - start
     names = [v.name for v in system.outputs]
     signals = {name: y[:, i] for i, name in enumerate(names)}
-    _check_bounds(t, signals)
+    check_bounds(t, signals)
     law = law_for(params, controller)
     return SimulationResult(t=t, signals=signals, controller=law.name,
                             mode="continuous", wall_time_s=wall, compile_time_s=compile_time,

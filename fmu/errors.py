@@ -10,9 +10,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from flexdesign.errors import ParameterError
+from flexdesign.errors import ParameterError, SimulationDiverged
 
 __all__ = [
+    "ReferenceDiverged",
     "FmuExportError",
     "FmuInputError",
     "FmuSimulationError",
@@ -66,3 +67,11 @@ class FmusimUnavailable(RuntimeError):
 class ToolchainMissing(FmuInputError):
     """A platform asked of ``export-fmu --platforms`` has no cross compiler here; the message
     names the platform and what to install."""
+
+
+class ReferenceDiverged(SimulationDiverged):
+    """The in-process run an FMU is exported with or validated against diverges before the
+    duration asked for: an FMU of that loop stops there with an error status, so ``export-fmu``
+    writes nothing (unless told to ship the reference up to the divergence) and ``validate-fmu``
+    fails.  ``.time`` and ``.signal`` are the divergence's; the message says both, the duration
+    asked for and what to do."""

@@ -36,7 +36,7 @@ from flexdesign.defaults import DURATION_S, FMI_VERSION, FMU_INTERFACE, FMU_TIMI
 from flexdesign.files import write_atomic
 from flexdesign.fmu import generate
 from flexdesign.fmu.build import binary_member, compile_binary, pack_fmu, static_sources
-from flexdesign.fmu.errors import FmuInputError
+from flexdesign.fmu.errors import FmuInputError, ReferenceDiverged
 from flexdesign.fmu.model import (
     TIME_NAME,
     FmuModel,
@@ -65,6 +65,7 @@ __all__ = [
     "Variant",
     "compatibility_files",
     "compatibility_paths",
+    "divergence_note",
     "export_fmu",
     "export_kind",
     "export_model",
@@ -293,22 +294,25 @@ def compatibility_paths(path: Path) -> list[Path]:
 
 
 def kind_reference(kind: str, model: FmuModel, source: Any, *, interface: str,
-                   duration: float) -> Reference:
+                   duration: float, until_divergence: bool = False) -> Reference:
     """The in-process run a kind's FMU is compared with (constant inputs of
-    :func:`~flexdesign.fmu.reference.excitation`), on its natural grid (samples or 10 ms)."""
+    :func:`~flexdesign.fmu.reference.excitation`), on its natural grid (samples or 10 ms);
+    a run that diverges raises :class:`~flexdesign.fmu.errors.ReferenceDiverged` (a sampled
+    closed loop with ``until_divergence``: kept up to its divergence)."""
     inputs = excitation(kind, model)
     if isinstance(source, SymbolicSystem):
         return system_reference(source, duration=duration, interval=REFERENCE_INTERVAL,
                                 inputs=inputs)
     return sampled_reference(model, source, source.p0, duration=duration, inputs=inputs,
-                             interface=interface)
+                             interface=interface, until_divergence=until_divergence)
 
 
 def export_kind(kind: str, params: Any, out: Path, *, fmi_version: int = FMI_VERSION,
                 interface: str = FMU_INTERFACE, timing: str = FMU_TIMING,
                 reference_duration: float = KIND_REFERENCE_DURATION,
                 with_compatibility_files: bool = True,
-                platforms: str | tuple[str, ...] = "native") -> Path:
+                platforms: str | tuple[str, ...] = "native",
+                until_divergence: bool = False) -> Path:
     """Export one of the project's FMUs (``flexdesign export-fmu``).
 
     Parameters
@@ -334,6 +338,11 @@ def export_kind(kind: str, params: Any, out: Path, *, fmi_version: int = FMI_VER
     platforms : str or tuple of str
         Binaries to ship (``export-fmu --platforms``): ``"native"`` (default), ``"all"`` or a
         list of :data:`flexdesign.fmu.platforms.PLATFORMS`; see :func:`export_model`.
+    until_divergence : bool
+        A sampled closed loop whose reference run diverges before ``reference_duration``: ship
+        the reference up to the last 10 ms before the divergence, with ``stopTime`` there, and
+        say so in the FMU's description and metadata (``reference_divergence``), instead of
+        refusing.
 
     Returns
     -------
@@ -345,6 +354,10 @@ def export_kind(kind: str, params: Any, out: Path, *, fmi_version: int = FMI_VER
     FmuInputError
         An unknown kind, version, interface, timing or platform, or a platform without its
         compiler (:class:`~flexdesign.fmu.errors.ToolchainMissing`).
+    ReferenceDiverged
+        The reference run diverges before ``reference_duration`` (and ``until_divergence`` is
+        false or does not apply): the FMU would stop there with an error status; nothing is
+        written.
     """
     variant = Variant(fmi_version, interface, timing)
     resolve_platforms(platforms)  # refuse a missing toolchain before the reference run
@@ -353,15 +366,39 @@ def export_kind(kind: str, params: Any, out: Path, *, fmi_version: int = FMI_VER
         with step("building the model and its state nominals"):
             model, source = kind_model(kind, params, timing=timing)
         with step("simulating the reference output", f"{reference_duration:g} s"):
-            reference = kind_reference(kind, model, source, interface=interface,
-                                       duration=reference_duration)
+            try:
+                reference = kind_reference(kind, model, source, interface=interface,
+                                           duration=reference_duration,
+                                           until_divergence=until_divergence)
+            except ReferenceDiverged as exc:
+                raise ReferenceDiverged(
+                    f"{kind} FMU: {exc}; an FMU of this loop stops there with an error "
+                    f"status, so none is written (export-fmu --until-divergence ships the "
+                    f"reference up to the divergence, with a shorter stopTime)",
+                    time=exc.time, signal=exc.signal) from None
         shipped = thin(reference, REFERENCE_INTERVAL)
-        path = export_model(model, Path(out), variant=variant, stop_time=reference_duration,
+        note = _timing_note(model)
+        stop_time = reference_duration
+        if reference.divergence is not None:
+            stop_time = float(shipped.time[-1])
+            note += " " + divergence_note(stop_time, reference.divergence.time,
+                                          reference.divergence.signal)
+            model.metadata["reference_divergence"] = {
+                "time": reference.divergence.time, "signal": reference.divergence.signal,
+                "stop_time": stop_time, "message": str(reference.divergence)}
+        path = export_model(model, Path(out), variant=variant, stop_time=stop_time,
                             reference=shipped, platforms=platforms,
-                            description=f"{model.description}; {variant}. {_timing_note(model)}")
+                            description=f"{model.description}; {variant}. {note}")
         if with_compatibility_files:
             compatibility_files(path, model, shipped, variant=variant)
     return path
+
+
+def divergence_note(stop_time: float, time: float, signal: str) -> str:
+    """What an FMU exported with a reference kept up to its divergence says of it (its
+    description, ``export-fmu``'s output)."""
+    return (f"The in-process reference diverges at t = {time:.4f} s ({signal}): the shipped "
+            f"reference and stopTime end at {stop_time:g} s.")
 
 
 def _timing_note(model: FmuModel) -> str:

@@ -14,13 +14,15 @@ first sample).  Inputs are held constant (:func:`excitation`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from flexdesign.fmu.errors import FmuInputError
+from flexdesign.errors import SimulationDiverged
+from flexdesign.fmu.errors import FmuInputError, ReferenceDiverged
 from flexdesign.fmu.model import U_APPLIED, FmuModel
 from flexdesign.system import SymbolicSystem, override_vector
 
@@ -39,11 +41,14 @@ class Reference:
         Constant input values of the run.
     outputs : dict of str to ndarray
         Output values at the grid points, by FMU output name.
+    divergence : SimulationDiverged or None
+        The divergence of a run kept up to it (``until_divergence``; the grid ends before it).
     """
 
     time: np.ndarray
     inputs: dict[str, float]
     outputs: dict[str, np.ndarray]
+    divergence: SimulationDiverged | None = None
 
 
 def excitation(kind: str, model: FmuModel) -> dict[str, float]:
@@ -73,7 +78,8 @@ def thin(reference: Reference, interval: float) -> Reference:
     if stride < 1 or abs(stride * step - interval) > 1e-9 * interval:
         raise FmuInputError(f"interval {interval} is not a multiple of the grid step {step}")
     return Reference(reference.time[::stride].copy(), dict(reference.inputs),
-                     {k: v[::stride].copy() for k, v in reference.outputs.items()})
+                     {k: v[::stride].copy() for k, v in reference.outputs.items()},
+                     reference.divergence)
 
 
 def _samples(period: float, duration: float) -> int:
@@ -84,26 +90,32 @@ def _samples(period: float, duration: float) -> int:
     return n
 
 
-def _closed_loop(loop, p: np.ndarray, n: int, model: FmuModel) -> dict[str, np.ndarray]:
-    from flexdesign.errors import SimulationDiverged
+def _closed_loop(loop, p: np.ndarray, n: int, model: FmuModel, *,
+                 until_divergence: bool) -> tuple[dict[str, np.ndarray], SimulationDiverged | None]:
     from flexdesign.simulate import compiled_loop
 
     names = [v.name for v in loop.signals]
+    diverged = None
     try:
         _, out = compiled_loop(loop, chunk=min(1000, n + 1)).run(p, (n + 1) * loop.period)
     except SimulationDiverged as exc:
-        # a loop that diverges (e.g. the paper's gains with one sample of delay) has a reference
-        # up to the last 10 ms before its divergence
+        duration = n * loop.period
+        if not until_divergence:
+            raise ReferenceDiverged(f"the in-process run of {duration:g} s diverges: {exc}",
+                                    time=exc.time, signal=exc.signal) from None
+        # the reference up to the last 10 ms before the divergence
         stride = max(1, int(round(0.01 / loop.period)))
         n = (int(exc.time / loop.period) // stride - 1) * stride
         if n < stride:
-            raise FmuInputError(f"the in-process reference diverges at once ({exc})") from None
+            raise ReferenceDiverged(f"the in-process run diverges at once: {exc}",
+                                    time=exc.time, signal=exc.signal) from None
+        diverged = exc
         _, out = compiled_loop(loop, chunk=min(1000, n + 1)).run(p, (n + 1) * loop.period)
     signals = {name: out[:, names.index(name)] for name in names}
     u = signals["u"]
     d = loop.n_delay
     signals[U_APPLIED.name] = np.concatenate([np.zeros(d), u[:len(u) - d]]) if d else u
-    return {v.name: signals[v.name] for v in model.outputs}
+    return {v.name: signals[v.name] for v in model.outputs}, diverged
 
 
 def _accumulate(body: ca.Function, x0: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
@@ -147,7 +159,8 @@ def _controller(loop, p: np.ndarray, n: int, y: np.ndarray,
 
 
 def sampled_reference(model: FmuModel, loop, p: np.ndarray, *, duration: float,
-                      inputs: Mapping[str, float], interface: str) -> Reference:
+                      inputs: Mapping[str, float], interface: str,
+                      until_divergence: bool = False) -> Reference:
     """In-process run of a sampled model's kind (``model.metadata["kind"]``).
 
     Parameters
@@ -159,12 +172,20 @@ def sampled_reference(model: FmuModel, loop, p: np.ndarray, *, duration: float,
     p : ndarray
         Parameter vector of ``loop`` (order of ``loop.parameters``).
     duration : float
-        Length [s] (a multiple of the period); the grid is ``0, h, ..., duration`` (for a
-        closed loop that diverges: up to the last 10 ms before the divergence).
+        Length [s] (a multiple of the period); the grid is ``0, h, ..., duration``.
     inputs : mapping
         Constant inputs by name (:func:`excitation`).
     interface : {"cs", "me"}
         The FMU's interface (the timing of a controller's outputs depends on it).
+    until_divergence : bool
+        A closed loop that diverges before ``duration``: keep its run up to the last 10 ms
+        before the divergence (``Reference.divergence`` says where) instead of raising.
+
+    Raises
+    ------
+    ReferenceDiverged
+        The closed loop diverges before ``duration`` (and ``until_divergence`` is false), or at
+        once.
     """
     kind = model.metadata.get("kind")
     n = _samples(loop.period, duration)
@@ -172,10 +193,11 @@ def sampled_reference(model: FmuModel, loop, p: np.ndarray, *, duration: float,
     if unknown:
         raise FmuInputError(f"inputs: {model.identifier} has no inputs {unknown}")
     values = {v.name: float(inputs.get(v.name, v.value)) for v in model.inputs}
+    diverged = None
     if kind == "closed-loop":
         if values.get("tau_d", 0.0) != 0.0:
             raise FmuInputError("inputs.tau_d: the in-process loop runs without disturbance")
-        outputs = _closed_loop(loop, p, n, model)
+        outputs, diverged = _closed_loop(loop, p, n, model, until_divergence=until_divergence)
         n = len(outputs["theta"]) - 1   # shorter when the loop diverges
     elif kind == "plant":
         outputs = _plant(loop, p, n + 1, values["u"], values["tau_d"])
@@ -186,19 +208,32 @@ def sampled_reference(model: FmuModel, loop, p: np.ndarray, *, duration: float,
             outputs = {k: np.concatenate([[0.0], v[:-1]]) for k, v in outputs.items()}
     else:
         raise FmuInputError(f"{model.identifier}: not a sampled kind ({kind!r})")
-    return Reference(np.arange(n + 1) * loop.period, values, outputs)
+    return Reference(np.arange(n + 1) * loop.period, values, outputs,
+                     diverged)
 
 
 def system_reference(system: SymbolicSystem, *, duration: float, interval: float,
                      inputs: Mapping[str, float] | None = None,
                      p: np.ndarray | None = None) -> Reference:
-    """CVODES run of a continuous-time system with constant inputs."""
-    from flexdesign.simulate import simulate_system
+    """CVODES run of a continuous-time system with constant inputs.
+
+    Raises
+    ------
+    ReferenceDiverged
+        The run fails or an output leaves :data:`flexdesign.simulate.BOUNDS` before ``duration``.
+    """
+    from flexdesign.simulate import check_bounds, simulate_system
 
     u = override_vector(system.inputs, inputs, label="inputs")
     try:
         t, _, y = simulate_system(system, duration=duration, dt_out=interval, u=u, p=p)
     except RuntimeError as exc:
-        raise FmuInputError(f"{system.name}: reference simulation failed: {exc}") from None
-    return Reference(t, {v.name: float(x) for v, x in zip(system.inputs, u, strict=True)},
-                     {v.name: y[:, i] for i, v in enumerate(system.outputs)})
+        raise ReferenceDiverged(f"{system.name}: the in-process run of {duration:g} s failed: "
+                                f"{exc}", time=math.nan, signal="state") from None
+    outputs = {v.name: y[:, i] for i, v in enumerate(system.outputs)}
+    try:
+        check_bounds(t, outputs)
+    except SimulationDiverged as exc:
+        raise ReferenceDiverged(f"the in-process run of {duration:g} s diverges: {exc}",
+                                time=exc.time, signal=exc.signal) from None
+    return Reference(t, {v.name: float(x) for v, x in zip(system.inputs, u, strict=True)}, outputs)

@@ -48,7 +48,7 @@ import numpy as np
 
 from flexdesign.defaults import DURATION_S
 from flexdesign.fmu.archive import read_member, safe_extract
-from flexdesign.fmu.errors import FmuInputError, FmuSimulationError
+from flexdesign.fmu.errors import FmuInputError, FmuSimulationError, ReferenceDiverged
 from flexdesign.fmu.reference import Reference
 
 __all__ = [
@@ -548,8 +548,16 @@ def _variant_text(meta: Mapping[str, Any]) -> str:
 
 
 def describe_fmu(path: Path) -> str:
-    """The variant of an FMU exported by this package, in words (:func:`fmu_metadata`)."""
-    return _variant_text(fmu_metadata(path))
+    """The variant of an FMU exported by this package, in words (:func:`fmu_metadata`), and
+    where its reference ends when its loop diverges."""
+    from flexdesign.fmu.export import divergence_note
+
+    meta = fmu_metadata(path)
+    diverged = meta.get("reference_divergence")
+    if not diverged:
+        return _variant_text(meta)
+    note = divergence_note(diverged["stop_time"], diverged["time"], diverged["signal"])
+    return f"{_variant_text(meta)}; {note[0].lower()}{note[1:].rstrip('.')}"
 
 
 def validate_against_simulation(fmu_path: Path, params: Any, *, duration: float = DURATION_S,
@@ -618,17 +626,26 @@ def validate_against_simulation(fmu_path: Path, params: Any, *, duration: float 
         return ComparisonReport(fmu_path, name, _variant_text(meta), duration, tuple(problems))
     inputs = excitation(meta["kind"], model)
     start = time.perf_counter()
+    loop = source
     if isinstance(source, closedloop.SampledLoop):
-        loop = source
         if meta["interface"] == "me" and meta["kind"] != "controller":
             loop = closedloop.sampled_loop(params, substeps=source.substeps * ME_REFINEMENT)
             notes.append(f"Model Exchange: compared with the in-process loop integrated with "
                          f"{loop.substeps} RK4 sub-steps per period (the exported structure "
                          f"uses {source.substeps})")
-        reference = sampled_reference(model, loop, loop.p0, duration=duration, inputs=inputs,
-                                      interface=meta["interface"])
-    else:
-        reference = system_reference(source, duration=duration, interval=0.01, inputs=inputs)
+    try:
+        if isinstance(source, closedloop.SampledLoop):
+            reference = sampled_reference(model, loop, loop.p0, duration=duration,
+                                          inputs=inputs, interface=meta["interface"])
+        else:
+            reference = system_reference(source, duration=duration, interval=0.01,
+                                         inputs=inputs)
+    except ReferenceDiverged as exc:
+        shorter = (f" (--duration below {exc.time:.4g} s compares the part before)"
+                   if math.isfinite(exc.time) else "")
+        return ComparisonReport(fmu_path, name, _variant_text(meta), duration, (
+            f"{exc}; the {duration:g} s scenario cannot be compared: an FMU of this loop "
+            f"stops at the divergence with an error status{shorter}",), notes=tuple(notes))
     ref_wall = time.perf_counter() - start
     start_values = {v.name: float(v.value) for v in (*model.parameters, *model.states)}
     start_values |= {v.name: float(v.value) for v in model.discrete_states

@@ -10,7 +10,7 @@ import pytest
 
 from flexdesign.errors import SimulationDiverged
 from flexdesign.params import load_preset
-from flexdesign.simulate import BOUNDS, _check_bounds, simulate
+from flexdesign.simulate import BOUNDS, check_bounds, simulate
 
 T = np.arange(10) * 1e-3
 
@@ -25,18 +25,18 @@ def signals(**changes) -> dict[str, np.ndarray]:
 @pytest.mark.parametrize("name", sorted(BOUNDS))
 def test_at_the_bound_the_run_goes_on_and_beyond_it_diverges(name):
     bound = BOUNDS[name]
-    _check_bounds(T, signals(**{name: (4, bound)}))
-    _check_bounds(T, signals(**{name: (4, -bound)}))
+    check_bounds(T, signals(**{name: (4, bound)}))
+    check_bounds(T, signals(**{name: (4, -bound)}))
     with pytest.raises(SimulationDiverged, match=rf"t = 0\.0040 s: {name} = .* \(\|{name}\| > ") as info:
-        _check_bounds(T, signals(**{name: (4, math.nextafter(bound, math.inf))}))
+        check_bounds(T, signals(**{name: (4, math.nextafter(bound, math.inf))}))
     assert info.value.time == T[4] and info.value.signal == name
     with pytest.raises(SimulationDiverged, match=f"{name} = nan \\(is not finite\\)"):
-        _check_bounds(T, signals(**{name: (7, math.nan)}))
+        check_bounds(T, signals(**{name: (7, math.nan)}))
 
 
 def test_the_first_bad_sample_decides_which_signal_is_named():
     with pytest.raises(SimulationDiverged) as info:
-        _check_bounds(T, signals(u=(6, math.inf), theta=(3, 2 * BOUNDS["theta"])))
+        check_bounds(T, signals(u=(6, math.inf), theta=(3, 2 * BOUNDS["theta"])))
     assert info.value.signal == "theta" and info.value.time == T[3]
 
 

@@ -70,7 +70,8 @@ def toy_fmu(toy, fmu_dir) -> Path:
 @pytest.fixture(scope="session")
 def export(params, fmu_dir):
     """``export(kind, fmi_version=2, interface="cs", timing="sampled", overrides=None)`` -> the
-    FMU file, exported once per session and set of arguments."""
+    FMU file, exported once per session and set of arguments (a loop that diverges within the
+    shipped reference is exported with its reference up to the divergence)."""
     cache: dict[tuple, Path] = {}
 
     def get(kind: str, fmi_version: int = 2, interface: str = "cs", timing: str = "sampled",
@@ -81,7 +82,7 @@ def export(params, fmu_dir):
             name = f"{kind}_{fmi_version}{interface}_{timing}_{len(cache)}.fmu"
             cache[key] = export_kind(kind, p, fmu_dir / name, fmi_version=fmi_version,
                                      interface=interface, timing=timing,
-                                     reference_duration=SHIPPED)
+                                     reference_duration=SHIPPED, until_divergence=True)
         return cache[key]
 
     return get
