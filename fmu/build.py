@@ -135,7 +135,7 @@ def compile_binary(sources: Mapping[str, bytes], *, layer: str, identifier: str,
     for name in sorted(sources):
         digest.update(name.encode() + b"\0" + sources[name] + b"\0")
     tool = [*cc, compiler_version(cc)] if target != host_platform() else cc
-    for part in (*COMPILER_FLAGS, *LINKER_FLAGS, *tool, layer, target,
+    for part in (*COMPILER_FLAGS, *link_flags(target, identifier), *LINKER_FLAGS, *tool, layer, target,
                  (include / "fmi2Functions.h").read_bytes().hex()[:64],
                  (include / "fmi3Functions.h").read_bytes().hex()[:64]):
         digest.update(str(part).encode() + b"\0")
@@ -156,7 +156,7 @@ def compile_binary(sources: Mapping[str, bytes], *, layer: str, identifier: str,
         for name, data in sources.items():
             (src / name).write_bytes(data)
         out = Path(tmp) / f"binary{suffix}"
-        cmd = [*cc, *COMPILER_FLAGS, *link_flags(target), f"-I{src}", f"-I{include}",
+        cmd = [*cc, *COMPILER_FLAGS, *link_flags(target, identifier), f"-I{src}", f"-I{include}",
                str(src / layer), "-o", str(out), *LINKER_FLAGS]
         # zig keeps its own cache (its libc stubs and compiler-rt, built once per target): in
         # the tool cache, which outlives CI's fresh FLEXDESIGN_CACHE

@@ -67,7 +67,7 @@ PLANT_CONTROLLER: tuple[Connection, ...] = (
     Connection("plant", "theta_dot", "controller", "theta_dot"),
     Connection("plant", "w0pp", "controller", "w0pp"),
     Connection("plant", "w0pp_dot", "controller", "w0pp_dot"),
-    Connection("controller", "u_applied", "plant", "u"),
+    Connection("controller", "u_command", "plant", "u"),
 )
 
 #: ``sources(t) -> {input name: values}``, vectorised over an array of times.

@@ -86,8 +86,8 @@ REFERENCE_INTERVAL = 0.01
 #: Length of the shipped reference of :func:`export_kind` [s] (the paper's scenario).
 KIND_REFERENCE_DURATION = DURATION_S
 #: Outputs preferred in ``_ref.csv`` (the FMI project asks for at most 10 variables).
-_REF_PRIORITY = ("theta", "u_applied", "u", "e", "s", "w0pp", "theta_dot", "theta_d", "w_tip",
-                 "s_hat", "friction", "J_h_hat", "F_C_hat", "w0pp_dot")
+_REF_PRIORITY = ("theta", "u_applied", "u_command", "u", "e", "s", "w0pp", "theta_dot", "theta_d",
+                 "w_tip", "s_hat", "friction", "J_h_hat", "F_C_hat", "w0pp_dot")
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,9 @@ __all__ = [
     "FmuModel",
     "TIME_NAME",
     "U_APPLIED",
+    "U_COMMAND",
     "U_HOLD",
+    "applied_voltage",
     "continuous_system",
     "loop_state_peaks",
     "sampled_closed_loop",
@@ -61,17 +63,35 @@ TIME_NAME = "time"
 FUNCTION_NAMES = ("fd_ode", "fd_out", "fd_substep", "fd_jac", "fd_ind", "fd_meas", "fd_start",
                   "fd_update", "fd_period")
 
-#: The voltage the digital controller holds at the motor (an output of the closed loop and of the
-#: controller; with no computation delay it equals the signal ``u``).
-U_APPLIED = Variable("u_applied", "V", "voltage applied to the motor, held over the sample period "
-                     "(zero-order hold): u computed sensors.computation_delay samples earlier")
+#: The command the digital controller holds at the drive's input (an output of the closed loop
+#: and of the controller; with no computation delay it equals the signal ``u``).
+U_COMMAND = Variable("u_command", "V", "voltage command held at the drive's input over the "
+                     "sample period (zero-order hold): u computed sensors.computation_delay samples "
+                     "earlier, before the drive's limit u_max and lag tau_e")
+#: The voltage the drive applies to the motor (an output of the closed loop and of the plant):
+#: the command limited to +-u_max and through the lag tau_e (:func:`applied_voltage`).
+U_APPLIED = Variable("u_applied", "V", "voltage the drive applies to the motor: the command "
+                     "limited to +-drive.u_max and through the lag drive.tau_e (the command itself "
+                     "with neither)")
 
 
 #: The same voltage as a continuous state of a Model Exchange closed loop: zero derivative,
 #: re-initialized by the FMU at each sample (FMI ``reinit``), so that the importer learns through
 #: ``valuesOfContinuousStatesChanged`` that the held value, and with it the derivatives, jumped.
 U_HOLD = Variable("u_hold", "V", "voltage held by the zero-order hold as a continuous state "
-                  "(zero derivative, re-initialized at each sample; equals u_applied)")
+                  "(zero derivative, re-initialized at each sample; equals u_command)")
+
+
+def applied_voltage(plant, x: ca.SX, command: ca.SX, p_table: tuple[Variable, ...],
+                    p: ca.SX) -> ca.SX:
+    """The voltage the drive applies to the motor, from the plant state ``x`` and the held
+    ``command``: the lag's state ``x_u_drive`` when the drive has a lag, else the command after
+    the drive's limit (:meth:`~flexdesign.plant.Plant.drive_command`)."""
+    if plant.drive_lag:
+        return x[plant.drive_index]
+    names = [v.name for v in p_table]
+    return plant.drive_command(command, {"u_max": p[names.index("u_max")]} if plant.saturated
+                               else {})
 
 
 def _column(table: tuple[Variable, ...], name: str) -> ca.SX:
@@ -320,13 +340,13 @@ def _controller_tables(loop):
 
 def _digital_part(loop, m: ca.SX, z: ca.SX, p: ca.SX, t_k: ca.SX, m_sym: ca.SX) -> dict[str, Any]:
     parts = loop.parts
-    z_next, u_applied, csig = parts.update(m_sym, z, t_k, p)
+    z_next, command, csig = parts.update(m_sym, z, t_k, p)
     c_table = _controller_tables(loop)
     keep = _defined(csig, c_table)
-    yd = ca.vertcat(*(csig[i] for i in keep), u_applied)
+    yd = ca.vertcat(*(csig[i] for i in keep), command)
     return {"m": m, "m_sym": m_sym, "z": z, "t_k": t_k, "z0": parts.start(m_sym, z, p),
-            "z_next": z_next, "h": u_applied, "h_table": (U_HOLD,), "yd": yd,
-            "yd_table": tuple(c_table[i] for i in keep) + (U_APPLIED,),
+            "z_next": z_next, "h": command, "h_table": (U_HOLD,), "yd": yd,
+            "yd_table": tuple(c_table[i] for i in keep) + (U_COMMAND,),
             "z_table": loop.states[loop.n_plant:]}
 
 
@@ -334,8 +354,8 @@ def sampled_closed_loop(loop, *, identifier: str = "closed_loop") -> FmuModel:
     """The digital closed loop of a :class:`~flexdesign.closedloop.SampledLoop`: plant
     (continuous part; input ``tau_d``) and controller with its sensors (digital part).
 
-    Outputs: the plant signals at any time, the controller signals held from the last sample,
-    and ``u_applied``.
+    Outputs: the plant signals and ``u_applied`` (the voltage at the motor) at any time, the
+    controller signals and ``u_command`` (the held command) from the last sample.
     """
     from flexdesign.closedloop import MEASURED, PLANT_SIGNALS
 
@@ -353,8 +373,11 @@ def sampled_closed_loop(loop, *, identifier: str = "closed_loop") -> FmuModel:
         f"{1 / loop.period:g} Hz (sensors, ZOH, delay {loop.n_delay}), reference trajectory",
         x=x, u=u, h=h, p=p, t=t, states=xp_table,
         inputs=(Variable("tau_d", "V", "external disturbance torque at the hub", 0.0),),
-        p_table=loop.parameters, yc_table=tuple(by_name[n] for n in PLANT_SIGNALS),
-        ode=parts.ode(x, h, u, p), yc=parts.plant_signals(x, h, u, p),
+        p_table=loop.parameters,
+        yc_table=tuple(by_name[n] for n in PLANT_SIGNALS) + (U_APPLIED,),
+        ode=parts.ode(x, h, u, p),
+        yc=ca.vertcat(parts.plant_signals(x, h, u, p),
+                      applied_voltage(loop.plant, x, h, loop.parameters, p)),
         substep=parts.substep(x, h, u, p, dt), dt=dt, disc=disc, period=loop.period,
         sub_length=loop.period / loop.substeps, fixed_step=False,
         metadata=_loop_metadata(loop, "closed-loop"),
@@ -364,7 +387,7 @@ def sampled_closed_loop(loop, *, identifier: str = "closed_loop") -> FmuModel:
 def sampled_plant(loop, *, identifier: str = "plant") -> FmuModel:
     """The plant of a sampled loop alone: inputs ``u`` [V] and ``tau_d`` [V] held over each step;
     outputs the true signals the controller's sensors read (:data:`~flexdesign.closedloop.
-    MEASURED`), the tip deflection and the joint friction."""
+    MEASURED`), the tip deflection, the joint friction and the voltage the drive applies."""
     from flexdesign.closedloop import MEASURED
 
     parts = loop.parts
@@ -374,14 +397,16 @@ def sampled_plant(loop, *, identifier: str = "plant") -> FmuModel:
     u = ca.SX.sym("u", 2)
     by_name = {v.name: v for v in loop.signals}
     psig = parts.plant_signals(x, u[0], u[1], p)
-    yc = ca.vertcat(parts.measure(x, p), psig[3], psig[4])
+    yc = ca.vertcat(parts.measure(x, p), psig[3], psig[4],
+                    applied_voltage(loop.plant, x, u[0], loop.parameters, p))
     yc_table = tuple(Variable(v.name, v.unit, v.description.replace(" (read by the encoder)", "")
                               .replace(" (read by the exact estimator)", ""))
-                     for v in MEASURED) + (by_name["w_tip"], by_name["friction"])
+                     for v in MEASURED) + (by_name["w_tip"], by_name["friction"], U_APPLIED)
     return _finish(
         identifier, "flexible-link arm with joint friction (voltage in)", x=x, u=u,
         h=ca.SX(0, 1), p=p, t=t, states=xp_table,
-        inputs=(Variable("u", "V", "motor voltage (49), held over each communication step", 0.0),
+        inputs=(Variable("u", "V", "voltage command at the drive's input (the motor voltage (49) "
+                         "with no drive limit or lag), held over each communication step", 0.0),
                 Variable("tau_d", "V", "external disturbance torque at the hub", 0.0)),
         p_table=loop.parameters, yc_table=yc_table, ode=parts.ode(x, u[0], u[1], p), yc=yc,
         substep=parts.substep(x, u[0], u[1], p, dt), dt=dt, disc=None, period=loop.period,
@@ -395,7 +420,7 @@ def sampled_controller(loop, *, identifier: str = "controller") -> FmuModel:
 
     Inputs: the true plant signals of :data:`~flexdesign.closedloop.MEASURED` (the controller
     does its own encoder quantisation, strain noise and velocity estimation, as its I/O board
-    does).  Outputs: ``u_applied`` (the voltage to the motor) and the controller signals.  It
+    does).  Outputs: ``u_command`` (the voltage command to the drive) and the controller signals.  It
     executes one update per period, at the start of each co-simulation step, from the inputs
     at that communication point; the results are outputs at the end of the step.
     """

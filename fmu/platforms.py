@@ -161,9 +161,19 @@ def compiler_version(command: list[str]) -> str:
     return (proc.stdout or proc.stderr).strip().split("\n", 1)[0]
 
 
-def link_flags(name: str) -> tuple[str, ...]:
-    """Options that make a shared library for the platform (besides the common flags)."""
+def link_flags(name: str, identifier: str) -> tuple[str, ...]:
+    """Options that make a shared library for the platform (besides the common flags), one that
+    carries nothing of the machine or the moment that built it, so that the same sources give
+    the same bytes anywhere: a DLL has no link time stamp (``--no-insert-timestamp``), no image
+    base hashed from the output path (``--disable-auto-image-base``) and no symbol or debug
+    tables (``-s``; its exports are in its export table); a dylib's install name
+    (``LC_ID_DYLIB``, by default the output path in the build machine's cache) is
+    ``@rpath/<identifier>.dylib`` and it has no debug map (``-g0``, ``-Wl,-S``: zig cc records
+    the build folder, the source path and its object cache there)."""
     if name.endswith("-windows"):
-        return ("-shared", "-static-libgcc")  # no libgcc DLL to ship next to the FMU's
+        # -static-libgcc: no libgcc DLL to ship next to the FMU's
+        return ("-shared", "-static-libgcc", "-s", "-Wl,--no-insert-timestamp",
+                "-Wl,--disable-auto-image-base")
+    if name.endswith("-darwin"):
+        return ("-shared", "-fPIC", "-g0", "-Wl,-S", f"-Wl,-install_name,@rpath/{identifier}.dylib")
     return ("-shared", "-fPIC")
-

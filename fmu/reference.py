@@ -23,7 +23,7 @@ import numpy as np
 
 from flexdesign.errors import SimulationDiverged
 from flexdesign.fmu.errors import FmuInputError, ReferenceDiverged
-from flexdesign.fmu.model import U_APPLIED, FmuModel
+from flexdesign.fmu.model import U_APPLIED, U_COMMAND, FmuModel, applied_voltage
 from flexdesign.system import SymbolicSystem, override_vector
 
 __all__ = ["Reference", "excitation", "sampled_reference", "system_reference", "thin"]
@@ -114,8 +114,26 @@ def _closed_loop(loop, p: np.ndarray, n: int, model: FmuModel, *,
     signals = {name: out[:, names.index(name)] for name in names}
     u = signals["u"]
     d = loop.n_delay
-    signals[U_APPLIED.name] = np.concatenate([np.zeros(d), u[:len(u) - d]]) if d else u
+    signals[U_COMMAND.name] = np.concatenate([np.zeros(d), u[:len(u) - d]]) if d else u
+    signals[U_APPLIED.name] = _applied(loop, p, signals[U_COMMAND.name])
     return {v.name: signals[v.name] for v in model.outputs}, diverged
+
+
+def _applied(loop, p: np.ndarray, command: np.ndarray) -> np.ndarray:
+    """The voltage at the motor at each sample (after the sample's update) from the held
+    command; with a drive lag from the plant states of the loop's own step (``mapaccum``)."""
+    n = command.size
+    x = ca.SX.sym("x", loop.n_plant)
+    h, ps = ca.SX.sym("h"), ca.SX.sym("p", p.size)
+    f = ca.Function("applied", [x, h, ps], [applied_voltage(loop.plant, x, h, loop.parameters,
+                                                            ps)]).map(n)
+    xs = np.zeros((loop.n_plant, n))
+    if loop.plant.drive_lag:
+        x0 = np.asarray(loop.init(np.array([v.value for v in loop.states]), p)).ravel()
+        steps, _ = loop.step.mapaccum("states", n - 1)(x0, np.arange(n - 1) * loop.period,
+                                                        np.tile(p[:, None], (1, n - 1)))
+        xs = np.hstack([x0[:loop.n_plant, None], np.asarray(steps)[:loop.n_plant]])
+    return np.asarray(f(xs, command[None, :], np.tile(p[:, None], (1, n)))).ravel()
 
 
 def _accumulate(body: ca.Function, x0: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
@@ -135,11 +153,12 @@ def _plant(loop, p: np.ndarray, n: int, u: float, tau_d: float) -> dict[str, np.
     for _ in range(loop.substeps):
         x_next = parts.substep(x_next, u, tau_d, p, loop.period / loop.substeps)
     psig = parts.plant_signals(x, u, tau_d, p)
-    y = ca.vertcat(parts.measure(x, p), psig[3], psig[4])
+    y = ca.vertcat(parts.measure(x, p), psig[3], psig[4],
+                   applied_voltage(loop.plant, x, u, loop.parameters, p))
     body = ca.Function("plant_period", [x, k], [x_next, y])
     x0 = np.array([v.value for v in loop.states[:loop.n_plant]])
     ys = _accumulate(body, x0, np.zeros((1, n)), n)
-    names = [v.name for v in MEASURED] + ["w_tip", "friction"]
+    names = [v.name for v in MEASURED] + ["w_tip", "friction", U_APPLIED.name]
     return {name: ys[:, i] for i, name in enumerate(names)}
 
 
@@ -153,7 +172,7 @@ def _controller(loop, p: np.ndarray, n: int, y: np.ndarray,
     z0 = np.asarray(parts.start(y, np.array([v.value for v in loop.states[loop.n_plant:]]),
                                 p)).ravel()
     ys = _accumulate(body, z0, (np.arange(n) * loop.period)[None, :], n)
-    names = list(loop.controller_signals) + [U_APPLIED.name]
+    names = list(loop.controller_signals) + [U_COMMAND.name]
     out = {name: ys[:, i] for i, name in enumerate(names)}
     return {v.name: out[v.name] for v in model.outputs}
 

@@ -120,7 +120,8 @@ CONTINUOUS_CS_TOLERANCES: Mapping[str, Tolerance] = {
 _EXACT = Tolerance(atol=1e-9, rtol=1e-9)
 #: Sampled timing, Co-Simulation: the in-process loop's own C, up to rounding.
 SAMPLED_CS_TOLERANCES: Mapping[str, Tolerance] = {
-    name: _EXACT for name in ("theta", "theta_dot", "theta_d", "e", "u", "u_applied", "w0pp",
+    name: _EXACT for name in ("theta", "theta_dot", "theta_d", "e", "u", "u_command", "u_applied",
+                              "w0pp",
                               "w0pp_dot", "w_tip", "s", "s_hat", "friction", *ESTIMATE_NAMES)}
 #: Sampled timing, Model Exchange, ideal sensors (key ``False``: with the encoder).
 SAMPLED_ME_TOLERANCES: Mapping[bool, Mapping[str, Tolerance]] = {

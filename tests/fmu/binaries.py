@@ -1,6 +1,6 @@
 """What a shared library says about itself: format, architecture, exported and undefined symbols
 and the libraries it needs (ELF through binutils' nm/readelf, PE through mingw's objdump, Mach-O
-read here: the 64-bit header, LC_SYMTAB and LC_LOAD_DYLIB are enough for a dylib)."""
+read here: the 64-bit header, LC_SYMTAB, LC_LOAD_DYLIB and LC_ID_DYLIB are enough for a dylib)."""
 
 from __future__ import annotations
 
@@ -21,27 +21,33 @@ _N_EXT, _N_TYPE, _N_SECT, _N_UNDF = 0x01, 0x0E, 0x0E, 0x0
 @dataclass(frozen=True)
 class MachO:
     """A 64-bit Mach-O file: type, CPU, exported and undefined symbols (undefined: symbol ->
-    the library its two-level-namespace ordinal names) and the dylibs it loads."""
+    the library its two-level-namespace ordinal names), the dylibs it loads and its own install
+    name (``LC_ID_DYLIB``)."""
 
     filetype: int
     cpu: str
     exported: frozenset[str]
     undefined: dict[str, str]
     dylibs: tuple[str, ...]
+    install_name: str | None = None
 
 
 def read_macho(data: bytes) -> MachO:
     magic, cputype, _, filetype, ncmds, _, _, _ = struct.unpack_from("<IiiIIIII", data, 0)
     if magic != MH_MAGIC_64:
         raise ValueError(f"not a 64-bit little-endian Mach-O file (magic {magic:#x})")
-    offset, symtab, dylibs = 32, None, []
+    offset, symtab, dylibs, install_name = 32, None, [], None
     for _ in range(ncmds):
         cmd, size = struct.unpack_from("<II", data, offset)
         if cmd == _LC_SYMTAB:
             symtab = struct.unpack_from("<IIII", data, offset + 8)
-        elif cmd == _LC_LOAD_DYLIB:
+        elif cmd in (_LC_LOAD_DYLIB, _LC_ID_DYLIB):
             (name_at,) = struct.unpack_from("<I", data, offset + 8)
-            dylibs.append(data[offset + name_at:offset + size].split(b"\0", 1)[0].decode())
+            name = data[offset + name_at:offset + size].split(b"\0", 1)[0].decode()
+            if cmd == _LC_LOAD_DYLIB:
+                dylibs.append(name)
+            else:
+                install_name = name
         offset += size
     if symtab is None:
         raise ValueError("no LC_SYMTAB")
@@ -58,7 +64,7 @@ def read_macho(data: bytes) -> MachO:
             undefined[name] = dylibs[ordinal - 1] if 0 < ordinal <= len(dylibs) else \
                 f"ordinal {ordinal}"
     return MachO(filetype, CPU_TYPES.get(cputype, hex(cputype)), frozenset(exported),
-                 undefined, tuple(dylibs))
+                 undefined, tuple(dylibs), install_name)
 
 
 def fmi_functions(header: Path, prefix: str) -> set[str]:

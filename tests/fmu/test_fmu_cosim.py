@@ -34,7 +34,7 @@ def test_gauss_seidel_pair_equals_the_in_process_loop(export, params, version):
     np.testing.assert_array_equal(result["w0pp"][:n], ref["w0pp"])
     # the controller's outputs at t_(k+1) are its update at t_k
     np.testing.assert_array_equal(result["u"][1:n + 1], ref["u"])
-    np.testing.assert_array_equal(result["u_applied"][1:n + 1], ref["u"])
+    np.testing.assert_array_equal(result["u_command"][1:n + 1], ref["u"])
 
 
 @pytest.mark.slow

@@ -92,3 +92,27 @@ def test_continuous_timing_with_the_drive_validates(fmus, hardware):
                                          duration=3.0)
     assert report.passed, report.summary()
     assert report.deviations["theta"] <= 1e-4
+
+
+def test_u_applied_is_the_voltage_at_the_motor_and_u_command_the_drives_input(fmus):
+    """With the FMU's own start values (no parameter set from outside, so a binary whose table
+    started u_max elsewhere would show): the command passes 12 V, the voltage at the motor is
+    the drive's lag state and stays within the limit; the plant FMU driven at 20 V the same."""
+    import numpy as np
+
+    from flexdesign.fmu.validate import simulate_fmu_file
+
+    closed = fmus("closed-loop")
+    run = simulate_fmu_file(closed, duration=2.0, output_interval=1e-3,
+                            outputs=["u_command", "u_applied", "x_u_drive"])
+    assert np.max(np.abs(run["u_command"])) > 13.0
+    np.testing.assert_array_equal(run["u_applied"], run["x_u_drive"])
+    assert 11.9 < np.max(np.abs(run["u_applied"])) <= 12.0
+    with zipfile.ZipFile(closed) as z:
+        described = {v.get("name"): v.get("description")
+                     for v in ET.fromstring(z.read("modelDescription.xml")).iter("ScalarVariable")}
+    assert "applies to the motor" in described["u_applied"] and "command" in described["u_command"]
+    plant = simulate_fmu_file(fmus("plant"), duration=0.05, output_interval=1e-3,
+                              start_values={"u": 20.0}, outputs=["u_applied"])
+    lag = 1 - np.exp(-plant.time / HARDWARE["drive"]["tau_e"])   # the lag's step response to 12 V
+    np.testing.assert_allclose(plant["u_applied"], 12.0 * lag, rtol=0, atol=1e-9)

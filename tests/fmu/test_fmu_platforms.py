@@ -148,6 +148,8 @@ def test_macos_binaries_are_dylibs_with_every_fmi_function(multi, version, name,
     assert not {s for s in macho.exported if s.startswith("fd_")}
     assert macho.dylibs == ("/usr/lib/libSystem.B.dylib",)
     assert macho.undefined and set(macho.undefined.values()) == {"/usr/lib/libSystem.B.dylib"}
+    # its own name is no path of the machine that built it (it was the cache's temporary file)
+    assert macho.install_name == "@rpath/closed_loop.dylib"
 
 
 # -- running them: wine and qemu --------------------------------------------------------------------

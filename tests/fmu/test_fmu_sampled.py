@@ -46,7 +46,8 @@ def test_cs_closed_loop_equals_in_process_loop(export, in_process, version, step
     assert np.max(np.abs(run["theta"][rows] - ref["theta"][k])) <= 1e-9
     np.testing.assert_array_equal(run["theta"][rows], ref["theta"][k])
     np.testing.assert_array_equal(run["u"][rows], ref["u"][k])
-    np.testing.assert_array_equal(run["u_applied"][rows], ref["u"][k])   # delay 0: held = u
+    np.testing.assert_array_equal(run["u_command"][rows], ref["u"][k])   # delay 0: held = u
+    np.testing.assert_array_equal(run["u_applied"][rows], ref["u"][k])   # no drive limit or lag
     np.testing.assert_array_equal(run["F_C_hat"][rows], ref["F_C_hat"][k])
 
 
@@ -162,6 +163,6 @@ def test_controller_outputs_one_step_later(export, params):
     me = sampled_reference(model, loop, loop.p0, duration=0.5, inputs=inputs, interface="me")
     cs = simulate_fmu_file(export("controller", 3, "cs"), duration=0.5, output_interval=H,
                            start_values=inputs)
-    np.testing.assert_allclose(cs["u_applied"][1:], me.outputs["u_applied"][:-1], rtol=0,
+    np.testing.assert_allclose(cs["u_command"][1:], me.outputs["u_command"][:-1], rtol=0,
                                atol=1e-12)
-    assert cs["u_applied"][0] == 0.0
+    assert cs["u_command"][0] == 0.0
