@@ -23,7 +23,7 @@ def _sources(fmu) -> dict[str, bytes]:
 
 def _twice(sources, platform, tmp_path, monkeypatch) -> tuple[bytes, bytes, list[str]]:
     built, roots = [], []
-    for i, folder in enumerate(("a", "b/a/much/longer/cache/path")):
+    for folder in ("a", "b/a/much/longer/cache/path"):
         root = tmp_path / folder
         roots.append(str(root))
         root.mkdir(parents=True)
