@@ -121,13 +121,14 @@ class DriveParams(_Validated):
     _section = "drive"
     tau_e: float = _f("s", "electrical time constant of the drive: first-order lag from the "
                       "commanded to the applied voltage (motor L/R, or an amplifier's "
-                      "1 / (2 pi bandwidth)); 0: none", "nonnegative")
+                      "1 / (2 pi bandwidth)); 0: none", "nonnegative", off=0.0)
     u_max: float = _f("V", "voltage limit of the drive (inf: none)", "positive_or_inf")
 
     @property
     def ideal(self) -> bool:
         """True for the paper's ideal drive (no lag, no limit)."""
-        return self.tau_e == 0.0 and math.isinf(self.u_max)
+        return not field_info(DriveParams, "tau_e").switched_on(self.tau_e) and math.isinf(
+            self.u_max)
 
 
 @dataclass(frozen=True)
@@ -354,7 +355,7 @@ class SensorParams(_Validated):
     gauge_position: float = _f("m", "distance of the strain gauge from the hub along the link",
                                "nonnegative")
     gauge_filter_hz: float = _f("Hz", "cut-off of the strain gauge's analogue first-order "
-                                "low-pass before the A/D (0: none)", "nonnegative")
+                                "low-pass before the A/D (0: none)", "nonnegative", off=0.0)
     gauge_adc_bits: int = _f("1", "resolution of the strain gauge's A/D converter, bits (0: not "
                              "quantised)", "seed", max_count=32)
     gauge_adc_range: float = _f("1/m", "full scale of the strain gauge's A/D: it reads curvatures "

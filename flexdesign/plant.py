@@ -223,8 +223,9 @@ class Plant:
                                     derived=True))
                 continue
             info = field_info(_SECTION_OF.get(name, PlantParams), name)
+            # a parameter here is in the model: a structural "none" is out of its range
             out.append(Variable(name, info.unit, info.doc, value, info.min, info.max,
-                                info.min_exclusive))
+                                info.min_exclusive_when_on))
         return tuple(out)
 
     def equations(self, x: ca.SX, u: ca.SX, tau_d: ca.SX, par: dict[str, ca.SX]) -> PlantOutputs:
@@ -395,10 +396,11 @@ def build_plant(params: ParameterSet, *, modes: int | None = None) -> Plant:
     saturated = not isinf(drive.u_max)
     if saturated:
         values.append(("u_max", drive.u_max))
-    drive_lag = drive.tau_e > 0.0
+    drive_lag = field_info(DriveParams, "tau_e").switched_on(drive.tau_e)
     if drive_lag:
         values.append(("tau_e", drive.tau_e))
-    gauge_filter = params.sensors.gauge_filter_hz > 0.0
+    gauge_filter = field_info(SensorParams, "gauge_filter_hz").switched_on(
+        params.sensors.gauge_filter_hz)
     if gauge_filter:
         values.append(("gauge_filter_hz", params.sensors.gauge_filter_hz))
     curv = shapes.root_curvature if xi_gauge == 0.0 else np.array(

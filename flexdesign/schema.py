@@ -108,6 +108,11 @@ class FieldInfo:
         Smallest admissible value of a ``"count"`` key (default 1).
     why : str
         The reason of the rule, in its sentence (``must be an integer >= 2 (why)``).
+    off : float, optional
+        A structural "none": the value at which the part of the model the key describes is left
+        out (``drive.tau_e = 0``: no drive lag).  Any other admissible value puts the part in,
+        and where it is in (a symbol of that model, a parameter of its FMU) the key's range
+        excludes ``off`` (:meth:`switched_on`, :attr:`min_exclusive_when_on`).
     """
 
     unit: str
@@ -118,6 +123,18 @@ class FieldInfo:
     optional: bool = False
     min_count: int | None = None
     why: str = ""
+    off: float | None = None
+
+    def switched_on(self, value: float) -> bool:
+        """True when ``value`` puts in the part of the model the key describes (any value but
+        :attr:`off`; always for a key without one)."""
+        return self.off is None or value != self.off
+
+    @property
+    def min_exclusive_when_on(self) -> bool:
+        """Whether the lower bound is excluded where the key's part is in the model: also when
+        the bound is the structural :attr:`off` (a lag of time constant 0 divides by zero)."""
+        return self.min_exclusive or (self.off is not None and self.off == self.min)
 
     @property
     def min(self) -> float | None:

@@ -807,6 +807,11 @@ int fd_event_indicators(fd_instance* m, const char* function, double values[], s
     return FD_ERROR;
   }
   fd_refresh(m, FD_VALID_IND);
+  if (ni && fd_finite(m->s.ind, (int)ni) >= 0) {
+    fd_log(m, FD_ERROR, "%s: event indicator %d is not finite at t = %.17g", function,
+           fd_finite(m->s.ind, (int)ni), m->s.t);
+    return FD_ERROR;
+  }
   if (ni) memcpy(values, m->s.ind, ni * sizeof(double));
   return FD_OK;
 }

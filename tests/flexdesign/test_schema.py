@@ -199,3 +199,27 @@ def test_the_duration_rule_is_one():
     assert tune.SPEC_KEYS["duration"] is DURATION
     assert {options.RULES_OF[k] for k in ("min_phase_margin", "min_gain_margin", "delay_samples",
                                           "max_modes")} == set(CHECK_CRITERIA.values())
+
+
+def test_a_structural_none_is_declared_once_and_out_of_range_where_its_part_is_in():
+    """drive.tau_e = 0 (no lag) and sensors.gauge_filter_hz = 0 (no filter) are the keys'
+    ``off`` values: they decide the structure, and where the part is in the model (a symbol of
+    it, a parameter of its FMU) the range is open at 0 (a lag of time constant 0 divides by
+    zero); the other keys' ranges stay as their rules say."""
+    from flexdesign.params import DriveParams, SensorParams, field_info, load_params
+    from flexdesign.plant import build_plant
+
+    for cls, key in ((DriveParams, "tau_e"), (SensorParams, "gauge_filter_hz")):
+        info = field_info(cls, key)
+        assert info.off == 0.0 and info.rule == "nonnegative" and not info.min_exclusive
+        assert info.min_exclusive_when_on and not info.switched_on(0.0) and info.switched_on(1e-9)
+    base = load_params(None)
+    assert not {"tau_e", "gauge_filter_hz"} & {v.name for v in build_plant(base).parameter_variables()}
+    hardware = base.with_overrides({"drive": {"tau_e": 1e-3, "u_max": 12.0},
+                                    "sensors": {"gauge_filter_hz": 1000.0}})
+    plant = build_plant(hardware)
+    assert plant.drive_lag and plant.gauge_filter
+    table = {v.name: v for v in plant.parameter_variables()}
+    for key in ("tau_e", "gauge_filter_hz"):
+        assert (table[key].min, table[key].min_exclusive) == (0.0, True), key
+    assert (table["F_C"].min, table["F_C"].min_exclusive) == (0.0, False)   # a friction of 0 is fine

@@ -116,3 +116,101 @@ def test_u_applied_is_the_voltage_at_the_motor_and_u_command_the_drives_input(fm
                               start_values={"u": 20.0}, outputs=["u_applied"])
     lag = 1 - np.exp(-plant.time / HARDWARE["drive"]["tau_e"])   # the lag's step response to 12 V
     np.testing.assert_allclose(plant["u_applied"], 12.0 * lag, rtol=0, atol=1e-9)
+
+
+class _Instance:
+    """One FMI 2 instance of an FMU (FMPy's API, call by call), collecting its log."""
+
+    def __init__(self, unzipped: Path, cs: bool) -> None:
+        from fmpy import read_model_description
+        from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+        self.unzipped, self.cs = unzipped, cs
+        self.md = read_model_description(str(unzipped))
+        self.log: list[str] = []
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.outputs = [v.valueReference for v in self.md.modelVariables
+                        if v.causality == "output"]
+        # our own logger, kept alive with the instance (as tests/fmu/test_fmu_clock.py does)
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(
+            lambda env, name, status, category, message: self.log.append(message.decode()))
+        self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self._callbacks.freeMemory = defaultCallbacks.freeMemory
+
+    def run(self, name: str, value: float) -> list[float] | None:
+        """Set parameter ``name`` at the start and evaluate everything once (ME: derivatives,
+        outputs, event indicators; CS: 50 steps of 1 ms); the values, or None when the FMU
+        refused with an error status (and a message)."""
+        from fmpy.fmi1 import FMICallException
+        from fmpy.fmi2 import FMU2Model, FMU2Slave
+
+        self.log.clear()
+        kind = self.md.coSimulation if self.cs else self.md.modelExchange
+        # a new object each time: FMPy's freeInstance unloads the library
+        self.fmu = (FMU2Slave if self.cs else FMU2Model)(
+            guid=self.md.guid, unzipDirectory=str(self.unzipped),
+            modelIdentifier=kind.modelIdentifier, instanceName="ranges")
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        try:
+            self.fmu.setupExperiment(startTime=0.0)
+            self.fmu.enterInitializationMode()
+            self.fmu.setReal([self.vr[name]], [value])
+            self.fmu.exitInitializationMode()
+            if self.cs:
+                for k in range(50):
+                    self.fmu.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+                return list(self.fmu.getReal(self.outputs))
+            self.fmu.enterContinuousTimeMode()
+            import ctypes
+
+            nx, ni = self.md.numberOfContinuousStates, self.md.numberOfEventIndicators
+            dx, z = (ctypes.c_double * nx)(), (ctypes.c_double * ni)()
+            self.fmu.getDerivatives(dx, nx)
+            self.fmu.getEventIndicators(z, ni)
+            return [*dx, *self.fmu.getReal(self.outputs), *z]
+        except FMICallException:
+            assert self.log, f"{name} = {value!r}: an error status without a message"
+            return None
+        finally:
+            self.fmu.freeInstance()
+
+
+def _edges(variable) -> list[float]:
+    """A parameter's declared extremes (an exclusive minimum is declared as the next number up)
+    and, unbounded above, a value a thousand times its start."""
+    out = [float(variable.min)] if variable.min is not None else []
+    out.append(float(variable.max) if variable.max is not None
+               else 1e3 * max(abs(float(variable.start)), 1.0))
+    return out
+
+
+@pytest.mark.parametrize("kind, interface", [("closed-loop", "me"), ("closed-loop", "cs"),
+                                             ("plant", "me")])
+def test_every_declared_parameter_range_keeps_the_fmus_functions_finite(fmus, kind, interface,
+                                                                       tmp_path):
+    """The issue's rule: at either end of every tunable parameter's declared range the FMU's
+    derivatives, sub-steps, outputs and event indicators are finite, or it says why it stops
+    (an error status with a message), never a NaN; a structural "none" (tau_e = 0,
+    gauge_filter_hz = 0) is outside the range where the part is in the model."""
+    import math
+
+    from flexdesign.fmu.archive import safe_extract
+
+    instance = _Instance(safe_extract(fmus(kind, 2, interface), tmp_path), interface == "cs")
+    tunable = [v for v in instance.md.modelVariables
+               if v.causality == "parameter" and v.variability == "tunable"]
+    assert {"tau_e", "gauge_filter_hz", "u_max"} <= {v.name for v in tunable}
+    refused = []
+    for variable in tunable:
+        for value in _edges(variable):
+            got = instance.run(variable.name, value)
+            if got is None:
+                refused.append(variable.name)
+            else:
+                assert all(math.isfinite(x) for x in got), f"{variable.name} = {value!r}"
+    for name in ("tau_e", "gauge_filter_hz"):
+        assert instance.run(name, 0.0) is None
+        assert any(f"rejected {name} = 0: the value is below the admissible range" in line
+                   for line in instance.log), instance.log
+    assert len(set(refused)) < len(tunable) / 2, refused   # most extremes run
