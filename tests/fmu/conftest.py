@@ -6,6 +6,7 @@ Model Exchange and Co-Simulation FMUs of one model share a compilation.
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 import casadi as ca
@@ -19,6 +20,17 @@ from flexdesign.system import SymbolicSystem, Variable
 SHIPPED = 2.0
 #: The paper's parameters with exact measurements (the issue's ideal-sensor checks).
 IDEAL = {"sensors": {"ideal": True}}
+#: A drive of the rig's kind on the preset: a 12 V limit, a 1 ms lag, the paper's 1 kHz gauge
+#: filter -- parameters and a state the preset's FMUs do not have, so that a binary whose table
+#: starts one elsewhere than its description (``u_max`` at inf: no clip) shows in the tests of
+#: tables and start values that run over the configs of :data:`CONFIGS`.
+#: On the gains of ``examples/checked_gains.toml``, which keep their margins with the lag (the
+#: paper's diverge with it, at once in continuous timing).
+DRIVE = {**tomllib.loads((Path(__file__).resolve().parents[2] / "examples"
+                          / "checked_gains.toml").read_text()),
+         "drive": {"tau_e": 1e-3, "u_max": 12.0}, "sensors": {"gauge_filter_hz": 1000.0}}
+#: The configurations the table and start-value tests run over (overrides of the preset, by id).
+CONFIGS = {"preset": None, "drive": DRIVE}
 
 
 def make_toy_system() -> SymbolicSystem:

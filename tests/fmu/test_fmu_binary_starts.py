@@ -22,13 +22,17 @@ from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 from flexdesign.fmu.archive import safe_extract
 
+from .conftest import CONFIGS
+
 VARIANTS = [(k, v, i, t) for k in ("closed-loop", "controller") for v in (2, 3)
             for i in ("cs", "me") for t in ("sampled", "continuous")] + [
            ("plant", v, i, "sampled") for v in (2, 3) for i in ("cs", "me")]
 #: The variant of the quick subset (the one most tests export); the others are marked slow.
 QUICK = {("closed-loop", 2, "cs", "sampled")}
-PARAMS = [pytest.param(*v, id="-".join(map(str, v)),
-                       marks=() if v in QUICK else pytest.mark.slow) for v in VARIANTS]
+#: Each variant from the preset and from the drive config (tests/fmu/conftest.py).
+PARAMS = [pytest.param(*v, c, id="-".join(map(str, (*v, c))),
+                       marks=() if v in QUICK else pytest.mark.slow)
+          for v in VARIANTS for c in CONFIGS]
 _CLASSES = {(2, "cs"): FMU2Slave, (2, "me"): FMU2Model, (3, "cs"): FMU3Slave, (3, "me"): FMU3Model}
 
 
@@ -71,11 +75,14 @@ def read_starts(fmu, tmp) -> tuple[dict[str, float], dict[str, float]]:
     return declared, dict(zip(declared, values, strict=True))
 
 
-@pytest.mark.parametrize(("kind", "version", "interface", "timing"), PARAMS)
+@pytest.mark.parametrize(("kind", "version", "interface", "timing", "config"), PARAMS)
 def test_binary_reports_the_declared_start_values(export, tmp_path, kind, version, interface,
-                                                  timing):
-    declared, reported = read_starts(export(kind, version, interface, timing), tmp_path / "fmu")
+                                                  timing, config):
+    declared, reported = read_starts(export(kind, version, interface, timing, CONFIGS[config]),
+                                     tmp_path / "fmu")
     assert ("noise_seed" in declared) == (kind != "plant" and timing == "sampled")
+    if config == "drive":   # every FMU of the loop sees the limit (the controller's anti-windup)
+        assert declared["u_max"] == 12.0
     differ = {n: (declared[n], reported[n]) for n in declared if reported[n] != declared[n]}
     assert differ == {}, f"(description, binary): {differ}"
 

@@ -19,14 +19,18 @@ import pytest
 from flexdesign.fmu.archive import read_member
 from flexdesign.fmu.export import TIME_NAME
 
+from .conftest import CONFIGS
+
 #: (kind, FMI version, interface, timing): every variant the exporter makes.
 VARIANTS = [(k, v, i, t) for k in ("closed-loop", "controller") for v in (2, 3)
             for i in ("cs", "me") for t in ("sampled", "continuous")] + [
            ("plant", v, i, "sampled") for v in (2, 3) for i in ("cs", "me")]
 #: The variant of the quick subset (the one most tests export); the others are marked slow.
 QUICK = {("closed-loop", 2, "cs", "sampled")}
-PARAMS = [pytest.param(*v, id="-".join(map(str, v)),
-                       marks=() if v in QUICK else pytest.mark.slow) for v in VARIANTS]
+#: Each variant from the preset and from the drive config (tests/fmu/conftest.py).
+PARAMS = [pytest.param(*v, c, id="-".join(map(str, (*v, c))),
+                       marks=() if v in QUICK else pytest.mark.slow)
+          for v in VARIANTS for c in CONFIGS]
 
 _ROW = re.compile(r'\{"(?P<name>[^"]*)", (?P<kind>FD_[A-Z_]+), (?P<flags>[A-Z_ |0]+), '
                   r'(?P<index>\d+), (?P<start>[^,]+), (?P<min>[^,]+), (?P<max>[^}]+)\}')
@@ -109,9 +113,14 @@ def check_agreement(fmu, interface: str) -> None:
     assert missing == [], f"in the binary's table but not described: {missing}"
 
 
-@pytest.mark.parametrize(("kind", "version", "interface", "timing"), PARAMS)
-def test_c_table_agrees_with_the_model_description(export, kind, version, interface, timing):
-    check_agreement(export(kind, version, interface, timing), interface)
+@pytest.mark.parametrize(("kind", "version", "interface", "timing", "config"), PARAMS)
+def test_c_table_agrees_with_the_model_description(export, kind, version, interface, timing,
+                                                   config):
+    fmu = export(kind, version, interface, timing, CONFIGS[config])
+    check_agreement(fmu, interface)
+    if config == "drive":   # the drive's limit is in the table, where the loop uses it
+        rows = {row["name"]: row for row in c_table(fmu)}
+        assert rows["u_max"]["start"] == 12.0 and rows["u_max"]["kind"] == "FD_PARAMETER"
 
 
 def test_toy_c_table_agrees_with_the_model_description(toy_fmu):
