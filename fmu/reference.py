@@ -26,7 +26,8 @@ from flexdesign.fmu.errors import FmuInputError, ReferenceDiverged
 from flexdesign.fmu.model import U_APPLIED, U_COMMAND, FmuModel, applied_voltage
 from flexdesign.system import SymbolicSystem, override_vector
 
-__all__ = ["Reference", "excitation", "sampled_reference", "system_reference", "thin"]
+__all__ = ["Reference", "Replay", "excitation", "replay_on_states", "sampled_reference",
+           "system_reference", "thin"]
 
 
 @dataclass(frozen=True)
@@ -229,6 +230,77 @@ def sampled_reference(model: FmuModel, loop, p: np.ndarray, *, duration: float,
         raise FmuInputError(f"{model.identifier}: not a sampled kind ({kind!r})")
     return Reference(np.arange(n + 1) * loop.period, values, outputs,
                      diverged)
+
+
+@dataclass(frozen=True)
+class Replay:
+    """The in-process pieces of a sampled loop evaluated on an FMU's own run
+    (:func:`replay_on_states`).
+
+    Attributes
+    ----------
+    controller : dict of str to ndarray
+        The digital controller's signals at samples 0..n (``loop.controller_signals`` and
+        ``u_command``), fed with what the sensors read from the FMU's plant states.
+    plant : ndarray
+        (n, n_plant): the plant states at samples 1..n, each integrated over one period from
+        the FMU's state at the sample before, with the voltage the FMU held over it.
+    """
+
+    controller: dict[str, np.ndarray]
+    plant: np.ndarray
+
+
+def replay_on_states(loop, p: np.ndarray, states: np.ndarray, command: np.ndarray, *,
+                     tau_d: float = 0.0) -> Replay:
+    """Replay a sampled loop's pieces on a Model Exchange FMU's own samples.
+
+    A Model Exchange FMU's importer integrates the plant, so its run and the in-process loop
+    drift apart by the integration error, and with the encoder a reading that a drift moves
+    across a quantum changes the controller's path: an end-to-end comparison can only be as
+    tight as that wander.  Fed with the FMU's own plant states at the samples instead, the
+    controller must give the FMU's voltage to rounding, and one period of the plant from the
+    FMU's state with the FMU's held voltage must give the FMU's next state to the importer's
+    integration error over one period.
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        The loop of the FMU's structure (with the sub-steps to integrate the plant with).
+    p : ndarray
+        Its parameter vector.
+    states : ndarray
+        (n + 1, n_plant): the FMU's plant states at samples 0..n.
+    command : ndarray
+        (n + 1,): the voltage the FMU held after each sample (``u_command``).
+    """
+    parts = loop.parts
+    n = states.shape[0] - 1
+    if states.shape != (n + 1, loop.n_plant) or command.shape != (n + 1,) or n < 1:
+        raise FmuInputError(f"replay: states of shape {states.shape} and commands of shape "
+                            f"{command.shape} for {loop.n_plant} plant states")
+    # the controller on the sensors' readings of the FMU's states
+    z = ca.SX.sym("z", len(loop.states) - loop.n_plant)
+    y, t_k = ca.SX.sym("y", parts.measure.size1_out(0)), ca.SX.sym("t_k")
+    z_next, held, csig = parts.update(y, z, t_k, p)
+    body = ca.Function("replayed_sample", [z, ca.vertcat(y, t_k)], [z_next, ca.vertcat(csig, held)])
+    x = ca.SX.sym("x", loop.n_plant)
+    read = ca.Function("read", [x], [parts.measure(x, p)]).map(n + 1)
+    ys = np.asarray(read(states.T))
+    z_start = np.array([v.value for v in loop.states[loop.n_plant:]])
+    z0 = np.asarray(parts.start(ys[:, 0], z_start, p)).ravel()
+    rows = np.vstack([ys, np.arange(n + 1) * loop.period])
+    out = _accumulate(body, z0, rows, n + 1)
+    names = list(loop.controller_signals) + [U_COMMAND.name]
+    controller = {name: out[:, i] for i, name in enumerate(names)}
+    # one period of the plant from each FMU state, with the voltage the FMU held over it
+    u = ca.SX.sym("u")
+    x_next = x
+    for _ in range(loop.substeps):
+        x_next = parts.substep(x_next, u, tau_d, p, loop.period / loop.substeps)
+    period = ca.Function("plant_period", [x, u], [x_next]).map(n)
+    plant = np.asarray(period(states[:-1].T, command[None, :-1])).T
+    return Replay(controller, plant)
 
 
 def system_reference(system: SymbolicSystem, *, duration: float, interval: float,

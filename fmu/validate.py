@@ -11,7 +11,7 @@
 * :func:`validate_against_simulation` -- what ``flexdesign validate-fmu FILE`` runs, for every
   variant: the FMU says what it is (:data:`flexdesign.fmu.export.METADATA_MEMBER`), the matching in-process
   model is built from the configuration, and the FMU runs through FMPy (Co-Simulation:
-  communication steps of 1 ms and 10 ms; Model Exchange: CVode, ``rtol = 1e-8``).
+  communication steps of 1 ms and 10 ms; Model Exchange: CVode, ``rtol`` :data:`ME_RELATIVE_TOLERANCE`).
 * :func:`compare_with_shipped_reference` -- an FMU (e.g. rebuilt from its sources) against the
   reference output it ships, without the Python model.
 
@@ -21,11 +21,22 @@ Each checked output ``y`` passes when ``max|y_fmu - y_ref| <= atol + rtol * max|
 
 * sampled Co-Simulation (:data:`SAMPLED_CS_TOLERANCES`): every output within ``1e-9`` (+ ``1e-9``
   of its peak) at the sample instants -- the FMU runs the in-process loop's own generated C;
-* sampled Model Exchange (:data:`SAMPLED_ME_TOLERANCES`): the importer integrates the plant,
-  so the comparison is with the in-process loop integrated with sub-steps 8 times finer (the
-  exact zero-order-hold response to ~1e-8 rad): ``theta`` within ``1e-5`` rad with ideal
-  sensors; with the encoder, integration differences far below its quantum flip single readings
-  and the loop then wanders, so ``theta`` is checked to ``1e-2`` rad;
+* sampled Model Exchange: the importer integrates the plant (CVode, ``rtol``
+  :data:`ME_RELATIVE_TOLERANCE`), so the comparison is with the in-process loop integrated with
+  sub-steps 8 times finer (the exact zero-order-hold response to ~1e-8 rad) in two ways.
+  End to end (:data:`SAMPLED_ME_TOLERANCES`): ``theta`` and ``e`` within ``1e-5`` rad with ideal
+  sensors; with the encoder an integration difference far below its quantum can flip a single
+  reading, after which the two loops take different paths (the paper's adaptive law: 2.9e-3
+  rad apart after 30 s, 28 quanta; the example user law 3e-6 rad), so end to end they are only
+  held within ``1e-2`` rad, a bound on that wander and no judge of the FMU's integration.
+  That judge is the replay on the FMU's own samples (:data:`SAMPLED_ME_REPLAY_TOLERANCES`,
+  :func:`~flexdesign.fmu.reference.replay_on_states`), which no flip can disturb: the controller
+  fed with the sensors' readings of the FMU's plant states gives the FMU's ``u``, ``u_command``,
+  ``e`` and readings to rounding, and one period of the plant from each FMU state with the
+  FMU's held voltage gives its next ``x_theta`` within ``1e-6`` rad (measured: 2e-8 to 1.3e-7
+  rad at the worst period, a friction switch inside it, for the paper's law and the example
+  user law) and ``x_theta_dot`` within 1e-3 of its peak -- the integration of one period,
+  where the end-to-end runs compare the sum of 30 000;
 * continuous timing (:data:`DEFAULT_TOLERANCES`): ``theta`` within ``1e-4`` rad, ``u`` and the
   estimates within ``1e-3`` of their peak (Co-Simulation, :data:`CONTINUOUS_CS_TOLERANCES`:
   ``u`` within 1 % of its peak, see there).
@@ -49,6 +60,7 @@ import numpy as np
 from flexdesign.defaults import DURATION_S
 from flexdesign.fmu.archive import read_member, safe_extract
 from flexdesign.fmu.errors import FmuInputError, FmuSimulationError, ReferenceDiverged
+from flexdesign.fmu.model import U_COMMAND
 from flexdesign.fmu.reference import Reference
 
 __all__ = [
@@ -56,7 +68,9 @@ __all__ = [
     "DEFAULT_TOLERANCES",
     "ESTIMATE_NAMES",
     "ME_REFINEMENT",
+    "ME_RELATIVE_TOLERANCE",
     "SAMPLED_CS_TOLERANCES",
+    "SAMPLED_ME_REPLAY_TOLERANCES",
     "SAMPLED_ME_TOLERANCES",
     "ComparisonReport",
     "FmuSimulation",
@@ -123,11 +137,25 @@ SAMPLED_CS_TOLERANCES: Mapping[str, Tolerance] = {
     name: _EXACT for name in ("theta", "theta_dot", "theta_d", "e", "u", "u_command", "u_applied",
                               "w0pp",
                               "w0pp_dot", "w_tip", "s", "s_hat", "friction", *ESTIMATE_NAMES)}
-#: Sampled timing, Model Exchange, ideal sensors (key ``False``: with the encoder).
+#: Sampled timing, Model Exchange, end to end: ideal sensors (key ``False``: with the encoder,
+#: a bound on the wander a flipped reading starts; the replay judges the FMU).
 SAMPLED_ME_TOLERANCES: Mapping[bool, Mapping[str, Tolerance]] = {
     True: {"theta": Tolerance(atol=1e-5), "e": Tolerance(atol=1e-5)},
     False: {"theta": Tolerance(atol=1e-2), "e": Tolerance(atol=1e-2)},
 }
+#: Sampled timing, Model Exchange closed loop, replayed on the FMU's own samples: the controller
+#: to rounding, one period of the plant to the integration error of a period ("(1 period)").
+SAMPLED_ME_REPLAY_TOLERANCES: Mapping[str, Tolerance] = {
+    **{name: _EXACT for name in ("u", "u_command", "e", "theta_m", "w0pp_m", "s", "s_hat",
+                                 *ESTIMATE_NAMES)},
+    "x_theta (1 period)": Tolerance(atol=1e-6),
+    "x_theta_dot (1 period)": Tolerance(atol=1e-9, rtol=1e-3),
+}
+#: CVode's relative tolerance in the validation of a Model Exchange FMU (FMPy scales the
+#: absolute one by the states' nominals).  1e-6 would take a third less CPU, but with ideal
+#: sensors the paper's loop then drifts 8e-5 rad from the in-process one in 2 s and a period's
+#: error reaches 1.5e-6 rad.
+ME_RELATIVE_TOLERANCE = 1e-8
 #: Sub-step refinement of the in-process loop that sampled Model Exchange FMUs are compared with.
 ME_REFINEMENT = 8
 
@@ -429,14 +457,15 @@ class ComparisonReport:
         for run in self.runs:
             lines.append(f"  {run.label} ({run.points} instants compared, wall time "
                          f"{run.wall_time_s:.3f} s):")
-            lines.append(f"    {'signal':<12} {'max |FMU - model|':>18} {'allowed':>12}  rule")
+            width = max([12, *(len(name) for name in run.deviations)])
+            lines.append(f"    {'signal':<{width}} {'max |FMU - model|':>18} {'allowed':>12}  rule")
             for name, dev in run.deviations.items():
                 if name in run.allowed:
                     mark = "ok" if dev <= run.allowed[name] else "EXCEEDED"
-                    lines.append(f"    {name:<12} {dev:18.3e} {run.allowed[name]:12.3e}  "
+                    lines.append(f"    {name:<{width}} {dev:18.3e} {run.allowed[name]:12.3e}  "
                                  f"{run.tolerances[name]} {mark}")
                 else:
-                    lines.append(f"    {name:<12} {dev:18.3e} {'-':>12}  (not checked)")
+                    lines.append(f"    {name:<{width}} {dev:18.3e} {'-':>12}  (not checked)")
         if math.isfinite(self.reference_wall_time_s):
             lines.append(f"  in-process reference: {self.reference_wall_time_s:.3f} s")
         for note in self.notes:
@@ -477,13 +506,23 @@ def _runs_of(meta: Mapping[str, Any], steps: Sequence[float],
     """The runs of a variant: Co-Simulation at each step (a controller alone only at its
     period), Model Exchange with CVode (FMPy) or the runner's solver."""
     if meta["interface"] == "me":
-        label = ("FMPy Model Exchange, CVode rtol 1e-8" if runner is None
-                 else runner.label("me", 0.01))
-        return [(label, {"output_interval": 0.01})]
+        # a sampled closed loop at every sample: its replay needs them all
+        interval = (float(meta["period"]) if _replayed(meta) else 0.01)
+        rtol = f"{ME_RELATIVE_TOLERANCE:.0e}".replace("e-0", "e-")   # 1e-8
+        label = (f"FMPy Model Exchange, CVode rtol {rtol}" if runner is None
+                 else runner.label("me", interval))
+        return [(label, {"output_interval": interval} | (
+            {"relative_tolerance": ME_RELATIVE_TOLERANCE} if runner is None else {}))]
     if meta.get("kind") == "controller" and meta.get("timing") == "sampled":
         steps = [meta["period"]]
     return [(f"FMPy Co-Simulation, step {s * 1e3:g} ms" if runner is None
              else runner.label("cs", float(s)), {"output_interval": float(s)}) for s in steps]
+
+
+def _replayed(meta: Mapping[str, Any]) -> bool:
+    """A sampled Model Exchange closed loop: also compared replayed on its own samples."""
+    return (meta["interface"] == "me" and meta.get("kind") == "closed-loop"
+            and meta.get("timing") == "sampled")
 
 
 def _tolerances(meta: Mapping[str, Any]) -> Mapping[str, Tolerance]:
@@ -497,25 +536,72 @@ def _tolerances(meta: Mapping[str, Any]) -> Mapping[str, Tolerance]:
 def _run_all(fmu_path: Path, meta: Mapping[str, Any], reference: Reference,
              start_values: Mapping[str, float], steps: Sequence[float],
              tolerances: Mapping[str, Tolerance] | None,
-             runner: Any = None) -> tuple[list[RunComparison], list[str]]:
+             runner: Any = None, replay: Any = None) -> tuple[list[RunComparison], list[str]]:
+    """Run the FMU as its variant is run and compare; ``replay`` (a sampled Model Exchange
+    closed loop): ``(states to record, compare(run, label) -> RunComparison)``."""
     tols = _tolerances(meta) if tolerances is None else tolerances
     duration = float(reference.time[-1])
     runs, problems = [], []
+    extra = {}
+    if replay is not None:
+        extra["outputs"] = [*reference.outputs, *replay[0]]
     for label, kwargs in _runs_of(meta, steps, runner):
         try:
             if runner is None:
                 run = simulate_fmu_file(fmu_path, duration=duration, start_values=start_values,
-                                        **kwargs)
+                                        **kwargs, **extra)
             else:
                 run = runner(fmu_path, duration=duration, start_values=start_values,
-                             interface=meta["interface"], **kwargs)
+                             interface=meta["interface"], **kwargs, **extra)
         except FmuSimulationError as exc:
             problems.append(f"{label}: {exc}")
             continue
-        comparison = compare_run(run, reference, tols, label=label)
-        runs.append(comparison)
-        problems += comparison.problems
+        comparisons = [compare_run(run, reference, tols, label=label)]
+        if replay is not None:
+            comparisons.append(replay[1](run, label))
+        for comparison in comparisons:
+            runs.append(comparison)
+            problems += comparison.problems
     return runs, problems
+
+
+def _replay_comparison(run: FmuSimulation, loop: Any, p: np.ndarray, tau_d: float,
+                       label: str) -> RunComparison:
+    """A sampled Model Exchange closed-loop run against its loop's pieces replayed on the
+    run's own samples (:func:`~flexdesign.fmu.reference.replay_on_states`)."""
+    from flexdesign.fmu.reference import replay_on_states
+
+    label = f"{label}, replayed on its own samples"
+    names = [v.name for v in loop.states[:loop.n_plant]]
+    # the rows at the samples (an importer may add rows at state events in between)
+    k = np.rint(run.time / loop.period)
+    on_grid = np.abs(run.time - k * loop.period) <= 1e-9 * np.maximum(1.0, run.time)
+    if not (np.count_nonzero(on_grid) >= 2
+            and np.array_equal(k[on_grid], np.arange(np.count_nonzero(on_grid)))):
+        return RunComparison(label, {}, {}, {}, (f"{label}: the run does not give every sample "
+                                                 f"of {loop.period:g} s",))
+    run = FmuSimulation(run.time[on_grid], {n: v[on_grid] for n, v in run.signals.items()},
+                        run.log, run.wall_time_s)
+    states = np.column_stack([run[n] for n in names])
+    replayed = replay_on_states(loop, p, states, run[U_COMMAND.name], tau_d=tau_d)
+    pairs = {name: (run[name], y) for name, y in replayed.controller.items() if name in run.signals}
+    for name in ("x_theta", "x_theta_dot"):
+        i = names.index(name)
+        pairs[f"{name} (1 period)"] = (states[1:, i], replayed.plant[:, i])
+    deviations, allowed, problems = {}, {}, []
+    tols = SAMPLED_ME_REPLAY_TOLERANCES
+    for name, (got, expected) in pairs.items():
+        diff = np.abs(got - expected)
+        deviations[name] = float(np.max(diff)) if np.all(np.isfinite(diff)) else math.inf
+        if name in tols:
+            allowed[name] = tols[name].allowed(expected)
+            if not deviations[name] <= allowed[name]:
+                worst = int(np.argmax(np.where(np.isfinite(diff), diff, np.inf)))
+                at = run.time[worst + (1 if "(1 period)" in name else 0)]
+                problems.append(f"{label}: {name}: max abs deviation {deviations[name]:.3e} at "
+                                f"t = {at:.6g} s exceeds {allowed[name]:.3e} ({tols[name]})")
+    return RunComparison(label, deviations, allowed, {k: str(tols[k]) for k in allowed},
+                         tuple(problems), int(run.time.size), run.wall_time_s)
 
 
 def compare_with_shipped_reference(fmu_path: Path, *,
@@ -652,6 +738,12 @@ def validate_against_simulation(fmu_path: Path, params: Any, *, duration: float 
     start_values |= {v.name: float(v.value) for v in model.discrete_states
                      if v.name in model.settable_discrete}
     start_values |= inputs
-    runs, problems = _run_all(fmu_path, meta, reference, start_values, steps, None, runner)
+    replay = None
+    if _replayed(meta):
+        replay = ([v.name for v in loop.states[:loop.n_plant]],
+                  lambda run, label: _replay_comparison(run, loop, loop.p0,
+                                                        inputs.get("tau_d", 0.0), label))
+    runs, problems = _run_all(fmu_path, meta, reference, start_values, steps, None, runner,
+                              replay)
     return ComparisonReport(fmu_path, name, _variant_text(meta), duration, tuple(problems),
                             tuple(runs), ref_wall, tuple(notes))

@@ -115,8 +115,9 @@ def test_me_closed_loop_leaves_stiction_under_fmusim_cvode(fmusim_binary, export
     fmu = export("closed-loop", version, "me", overrides=IDEAL)
     report = validate_against_simulation(fmu, ideal, duration=5.0, runner=Fmusim(fmusim_binary))
     assert report.passed, report.summary()
-    (run,) = report.runs
+    run, replayed = report.runs   # end to end, and replayed on its own samples
     assert run.label.startswith("fmusim 0.0.39 Model Exchange, CVODE")
+    assert replayed.label.endswith("replayed on its own samples") and "u" in replayed.allowed
     assert run.deviations["theta"] <= 1e-5
     out = Fmusim(fmusim_binary)(fmu, duration=5.0, output_interval=0.01, interface="me",
                                 outputs=["theta"])

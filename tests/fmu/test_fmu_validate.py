@@ -147,3 +147,81 @@ def test_failed_run_raises_with_fmu_log(toy_fmu, export):
     with pytest.raises(FmuSimulationError, match="rejected J_h = -1"):       # FMI 2 logger
         simulate_fmu_file(export("plant", 2, "cs"), duration=0.01, output_interval=1e-3,
                           start_values={"J_h": -1.0})
+
+
+def _loop_samples(params, n: int):
+    """The sampled loop of ``params`` and its plant states at samples 0..n (its own step)."""
+    from flexdesign.closedloop import sampled_loop
+
+    loop = sampled_loop(params)
+    p = loop.p0
+    x0 = np.asarray(loop.init(np.array([v.value for v in loop.states]), p)).ravel()
+    steps, _ = loop.step.mapaccum("states", n)(x0, np.arange(n) * loop.period,
+                                               np.tile(p[:, None], (1, n)))
+    states = np.hstack([x0[:, None], np.asarray(steps)])[:loop.n_plant].T
+    return loop, p, states
+
+
+def test_the_replay_gives_the_loops_own_samples_back_and_sees_one_wrong_sample(params):
+    """Replayed on the loop's own plant states (the loop's step is these pieces composed), the
+    controller's held voltage and one period of the plant give those states back to rounding;
+    a held voltage 10 mV off at one sample shows at that period alone, and an angle one
+    encoder quantum off at one sample in the controller's reading there."""
+    from flexdesign.fmu.reference import replay_on_states
+
+    n = 800   # 0.8 s: the hub breaks away at 0.62 s and slides
+    loop, p, states = _loop_samples(params, n)
+    first = replay_on_states(loop, p, states, np.zeros(n + 1))
+    command = first.controller["u_command"]
+    assert np.max(np.abs(command)) > 1.0
+    replay = replay_on_states(loop, p, states, command)
+    np.testing.assert_allclose(replay.plant, states[1:], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(replay.controller["u_command"], command)
+    rate = [v.name for v in loop.states].index("x_theta_dot")
+    k = int(np.argmax(np.abs(states[:, rate])))   # where the hub slides fastest
+    assert abs(states[k, rate]) > 0.1
+    wrong = command.copy()
+    wrong[k] += 1e-2
+    dev = np.abs(replay_on_states(loop, p, states, wrong).plant[:, rate] - states[1:, rate])
+    assert dev[k] > 1e-6 and np.max(np.delete(dev, k)) <= 1e-12   # the period after k alone
+    moved = states.copy()
+    q = params.sensors.encoder_resolution
+    moved[700, 0] += q
+    read = replay_on_states(loop, p, moved, command).controller["theta_m"]
+    np.testing.assert_allclose(read[700] - first.controller["theta_m"][700], q, rtol=1e-9)
+    np.testing.assert_array_equal(read[:700], first.controller["theta_m"][:700])
+
+
+@pytest.mark.slow
+def test_sampled_me_with_the_encoder_checks_u_replayed_and_sees_a_wrong_voltage(export, params,
+                                                                                tmp_path):
+    """The paper's loop with its encoder as Model Exchange: end to end within the wander, and
+    replayed on its own samples the controller's u to rounding and one period of the plant
+    to 1e-6 rad; a run whose u is 10 mV off at one sample fails the replay, at that time."""
+    from flexdesign.closedloop import sampled_loop
+    from flexdesign.fmu.export import kind_model
+    from flexdesign.fmu.validate import ME_REFINEMENT, SAMPLED_ME_TOLERANCES, _replay_comparison
+
+    fmu = export("closed-loop", 2, "me")
+    report = validate_against_simulation(fmu, params, duration=2.0)
+    assert report.passed, report.summary()
+    end_to_end, replayed = report.runs
+    assert end_to_end.allowed["theta"] == SAMPLED_ME_TOLERANCES[False]["theta"].atol
+    assert replayed.label.endswith("replayed on its own samples")
+    assert replayed.points == 2001
+    assert replayed.allowed["x_theta (1 period)"] == 1e-6
+    assert {"u", "u_command", "e", "theta_m"} <= set(replayed.allowed)   # u is checked
+    assert replayed.deviations["x_theta (1 period)"] > 0.0   # CVode is not the RK4 sub-steps
+
+    _, source = kind_model("closed-loop", params, timing="sampled")
+    loop = sampled_loop(params, substeps=source.substeps * ME_REFINEMENT)
+    names = [v.name for v in loop.states[:loop.n_plant]]
+    run = simulate_fmu_file(fmu, duration=0.5, output_interval=loop.period,
+                            outputs=["u", "u_command", "e", "theta_m", "w0pp_m", *names])
+    assert not _replay_comparison(run, loop, loop.p0, 0.0, "run").problems
+    signals = dict(run.signals)
+    signals["u"] = signals["u"].copy()
+    signals["u"][250] += 0.01
+    bad = _replay_comparison(FmuSimulation(run.time, signals), loop, loop.p0, 0.0, "run")
+    assert len(bad.problems) == 1 and "u: max abs deviation 1.000e-02 at t = 0.25 s" in \
+        bad.problems[0], bad.problems
