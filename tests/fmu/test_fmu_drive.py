@@ -85,6 +85,10 @@ def test_model_exchange_closed_loop_with_the_drive_validates(fmus, hardware):
     report = validate_against_simulation(fmus("closed-loop", 3, "me", params=ideal), ideal,
                                          duration=2.0)
     assert report.passed, report.summary()
+    # replayed on its own samples, with the lag's and the filter's states among the plant's
+    replayed = report.runs[1]
+    assert replayed.label.endswith("replayed on its own samples")
+    assert {"u", "u_command", "x_theta (1 period)"} <= set(replayed.allowed)
 
 
 def test_continuous_timing_with_the_drive_validates(fmus, hardware):
