@@ -164,6 +164,9 @@ OPTIONS: dict[str, dict] = {
                "precision.json; exit 1 when a figure of the run moves by more than 1 %%) "
                f"(default {D.C_REAL})"),
     "folder": _o(None, "DIR", "a result folder written by flexdesign", flag="folder"),
+    "until_divergence": _o(bool, None, "a closed loop whose reference run diverges before --duration: "
+                           "ship the reference up to the divergence, with stopTime there (said in the "
+                           "output and the FMU's description), instead of exiting 1"),
     "platforms": _o(None, "{native,all,LIST}", "binaries to ship: this machine's (default), all, or a "
                     "comma-separated list of x86_64-linux, x86_64-windows, aarch64-linux, x86_64-darwin, "
                     "aarch64-darwin (mingw-w64, gcc-aarch64-linux-gnu, PyPI's ziglang); this "
