@@ -12,7 +12,8 @@ import pytest
 
 import flexdesign.batch
 from flexdesign import cli
-from flexdesign.cli import main
+from flexdesign.cli import COMMANDS, main
+from flexdesign.options import OUT_OPTIONAL
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 SPEC = ('runs = 4\nseed = 2\n[plant.F_C]\ndistribution = "uniform"\nrelative = true\nlow = 0.9\n'
@@ -154,6 +155,8 @@ def test_every_option_has_help_and_one_wording_everywhere():
             assert action.default in (None, False), (name, action.dest)   # the library decides
             if not isinstance(OPTIONS[action.dest]["help"], str):
                 continue  # a text per command (tests/flexdesign/test_cli_folders_help.py)
+            if action.dest == "out" and OUT_OPTIONAL in COMMANDS[name][3]:
+                continue  # writes only when asked (check): its own wording, no default folder
             flag = action.option_strings[0] if action.option_strings else action.dest
             # --out and --duration name their subject and default; the rest is word for word
             text = re.sub(r"^output (folder|file) \(default \S+\)$", "output X (default Y)",
@@ -168,11 +171,11 @@ def test_every_out_defaults_under_results():
     defaults = {}
     for name, p in _parsers().items():
         for action in p._actions:
-            if action.dest == "out":
+            if action.dest == "out" and OUT_OPTIONAL not in COMMANDS[name][3]:
                 defaults[name] = re.search(r"\(default (\S+)\)", action.help).group(1)
     assert defaults == {"reproduce": "results/reproduce", "verify": "results/verify",
                         "analyze": "results/analyze", "robustness": "results/robustness",
                         "tune": "results/tune", "export-fmu": "results/export-fmu/KIND.fmu",
                         "export-ssp": "results/export-ssp/closed-loop.ssp", "run": "results/run",
                         "compare": "results/compare", "excite": "results/excite",
-                        "identify": "results/identify"}
+                        "identify": "results/identify", "export-c": "results/export-c"}
