@@ -71,7 +71,7 @@ from typing import Any
 
 import numpy as np
 
-from flexdesign.batch import BatchOptions, run_batch
+from flexdesign.batch import BatchOptions, run_batch, run_staged
 from flexdesign.design import design_summary
 from flexdesign.metrics import tunable_names
 from flexdesign.params import ParameterSet
@@ -129,23 +129,32 @@ _DESIGN = "nominal"
 _STATE = "tune_state.json"
 
 
+def _options(spec: TuneSpec) -> BatchOptions:
+    # each run's law designed on base + its controller keys; chunks: flexdesign.study.chunk_size
+    return BatchOptions(duration=spec.duration, design=_DESIGN)
+
+
 def _rows(base: ParameterSet, runs: list[dict[str, Any]], spec: TuneSpec,
           backend: Any) -> list[dict[str, Any]]:
-    # chunks: flexdesign.study.chunk_size; each run's law designed on base + its controller keys
-    options = BatchOptions(duration=spec.duration, design=_DESIGN)
-    batch = run_batch(base, runs, options=options, evaluators=(spec.verdicts(),), backend=backend,
-                      progress=False)
+    batch = run_batch(base, runs, options=_options(spec), evaluators=(spec.verdicts(),),
+                      backend=backend, progress=False)
     return batch.table.to_pylist()
 
 
 def _evaluate(base: ParameterSet, spec: TuneSpec, candidates: list[dict[str, Any]],
               scenarios: list[dict[str, Any]], start: Mapping[str, Any] | None,
               scales: Mapping[str, float] | None, backend: Any, first_index: int,
-              generation: int) -> tuple[list[dict[str, Any]], int]:
+              generation: int) -> tuple[list[dict[str, Any]], int, dict[str, int]]:
     """Evaluate gain sets: the nominal plant for all, the scenarios for those feasible there.
 
     ``start`` None: evaluating the start itself (every scenario, its own reference, scales from
-    its nominal metrics).  Returns the candidates and the number of runs made.
+    its nominal metrics).  Returns the candidates, the number of runs made and how the work was
+    split (``tasks``, ``critical_path_runs``: :class:`flexdesign.batch.StagedResult`).
+
+    The scenarios of a candidate are run as soon as its nominal run shows it feasible there
+    (:func:`flexdesign.batch.run_staged`), not after the generation's last nominal run: the
+    pre-filter keeps its saving (no scenario of a candidate that fails on the nominal plant)
+    without a barrier that idles the workers.
     """
     n = len(scenarios)
     if start is None:
@@ -155,20 +164,24 @@ def _evaluate(base: ParameterSet, spec: TuneSpec, candidates: list[dict[str, Any
         records = [_record(r, i, spec, scales, {m: _finite(r.get(m)) for m in tunable_names()})
                    for i, r in enumerate(rows)]
         values = {v.key: v.start for v in spec.variables}
-        return [_candidate(0, 0, values, records, n, spec)], n
+        return [_candidate(0, 0, values, records, n, spec)], n, {}
     refs = [r["metrics"] for r in start["records"]]
-    first = _rows(base, [dict(c) for c in candidates], spec, backend)
-    records = [[_record(r, 0, spec, scales, refs[0])] for r in first]
-    ok = [i for i, rec in enumerate(records) if rec[0]["violation"] == 0]
-    runs = [{**scenarios[s], **candidates[i]} for i in ok for s in range(1, n)]
-    if runs:
-        rest = _rows(base, runs, spec, backend)
-        for j, i in enumerate(ok):
-            for k, row in enumerate(rest[j * (n - 1):(j + 1) * (n - 1)]):
-                records[i].append(_record(row, k + 1, spec, scales, refs[k + 1]))
-    out = [_candidate(first_index + i, generation, c, records[i], n, spec)
-           for i, c in enumerate(candidates)]
-    return out, len(candidates) + len(runs)
+
+    def then(i: int, row: dict[str, Any]) -> list[dict[str, Any]]:
+        if _record(row, 0, spec, scales, refs[0])["violation"] > 0:
+            return []
+        return [{**scenarios[s], **candidates[i]} for s in range(1, n)]
+
+    staged = run_staged(base, [dict(c) for c in candidates], then, options=_options(spec),
+                        evaluators=(spec.verdicts(),), backend=backend)
+    out, runs = [], len(candidates)
+    for i, (row, rest) in enumerate(zip(staged.first.to_pylist(), staged.then, strict=True)):
+        records = [_record(row, 0, spec, scales, refs[0])]
+        for k, r in enumerate([] if rest is None else rest.to_pylist()):
+            records.append(_record(r, k + 1, spec, scales, refs[k + 1]))
+        runs += len(records) - 1
+        out.append(_candidate(first_index + i, generation, candidates[i], records, n, spec))
+    return out, runs, {"tasks": staged.tasks, "critical_path_runs": staged.critical_path_runs}
 
 
 # -- the search ----------------------------------------------------------------------------------
@@ -264,7 +277,7 @@ def run_tune(base: ParameterSet, spec: TuneSpec, *, backend: Any = None,
     if folder is not None:
         folder.start(inputs)  # a resumed run keeps what it now runs with (e.g. a raised budget)
     if state is None:
-        (start,), runs = _evaluate(base, spec, [], scenarios, None, None, backend, 0, 0)
+        (start,), runs, _ = _evaluate(base, spec, [], scenarios, None, None, backend, 0, 0)
         state = {"fingerprint": digest, "start": start, "generations": [], "history": [],
                  "top": [], "runs": runs, "elapsed_s": 0.0}
     state["budget"] = spec.budget
@@ -287,12 +300,12 @@ def run_tune(base: ParameterSet, spec: TuneSpec, *, backend: Any = None,
             xs = es.ask()
             cands = [_decode(spec, x) for x in xs]
             gen = len(state["generations"]) + 1
-            evaluated, runs = _evaluate(base, spec, cands, scenarios, start, scales, backend,
-                                        done + 1, gen)
+            evaluated, runs, split = _evaluate(base, spec, cands, scenarios, start, scales,
+                                               backend, done + 1, gen)
             fitness = [c["fitness"] for c in evaluated]
             es.tell(xs, fitness)
             state["generations"].append({"x": [list(map(float, x)) for x in xs],
-                                         "fitness": fitness})
+                                         "fitness": fitness} | split)
             state["history"] += [_compact(c) for c in evaluated]
             state["runs"] += runs
             top = sorted(state["top"] + [c for c in evaluated if c["feasible"]],
@@ -426,13 +439,32 @@ def _result(base: ParameterSet, spec: TuneSpec, state: Mapping[str, Any],
                         "runs": state["runs"],
                         "runs_note": f"each run = one {spec.duration:g} s simulation + one "
                                      "converged check",
-                        "feasible": sum(c["feasible"] for c in state["history"])},
+                        "feasible": sum(c["feasible"] for c in state["history"]),
+                        "parallelism": _parallelism(state["generations"])},
         "history": state["history"],
         "backend": getattr(backend, "description", "serial"),
         "wall_time_s": wall,
     }
     return TuneResult(spec=spec, base=base, start=start, best=best, history=state["history"],
                       report=report)
+
+
+def _parallelism(generations: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """How the generations' work was split on this run's backend: tasks per generation and the
+    critical path in runs (the nominal run's chunk and a scenario chunk; module docstring of
+    :func:`flexdesign.batch.run_staged`).  A generation's runs can keep at most ``tasks``
+    workers busy."""
+    split = [g for g in generations if "tasks" in g]
+    if not split:
+        return {}
+    tasks = sorted(g["tasks"] for g in split)
+    return {"generations": len(split), "tasks_per_generation": {
+        "min": tasks[0], "median": tasks[len(tasks) // 2], "max": tasks[-1],
+        "mean": round(sum(tasks) / len(tasks), 1)},
+        "critical_path_runs": max(g["critical_path_runs"] for g in split),
+        "note": "tasks per generation: the nominal chunks plus the scenario chunks of the "
+                "candidates feasible on the nominal plant (their number depends on the "
+                "backend's workers, never a result)"}
 
 
 def _summary(candidate: Mapping[str, Any]) -> dict[str, Any]:

@@ -7,6 +7,13 @@ are those of ``examples/tuned_gains.toml``.  The figures (also written to
 ``benchmarks/results/tune.json``)::
 
     <backend>_wall_s: W          wall time of the whole run (search and validation)
+    <backend>_speedup: S         serial wall time / this backend's, measured in this run
+    <backend>_cpu_s: C           CPU time of the run, the tuner's process and its workers
+    tasks_per_generation: T      tasks a generation is split into with --workers W (median;
+                                 min and max in the text): at most T workers can be busy
+    tasks_per_generation_16: T   the same split for 16 workers (from the serial run's records)
+    critical_path_runs: P        runs one after the other in a generation with a worker per
+                                 task (a nominal chunk, then a scenario chunk)
     runs: R                      simulations (each with the converged check)
     identical_tuned_toml: B      the three tuned.toml are byte-identical
     objective: J                 worst-case objective of the tuned set
@@ -20,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import tempfile
 import tomllib
 from pathlib import Path
@@ -48,10 +56,12 @@ def main(argv: list[str] | None = None) -> int:
     budget = [] if args.budget is None else ["--budget", str(args.budget)]
     with tempfile.TemporaryDirectory(prefix="flexdesign_tune_") as tmp:
         root = args.records_of or args.out or Path(tmp)
-        tuned, reports = {}, {}
+        tuned, reports, cpu = {}, {}, {}
         for name, options in backends.items():
             out = root / name
+            before = _cpu()
             code = 0 if args.records_of else flexdesign(["tune", *budget, "--out", str(out), *options])
+            cpu[name] = _cpu() - before  # the workers' too: the CLI closes its backend
             if code != 0:
                 rec.line(f"{name}: flexdesign tune exited {code}")
                 rec.write()
@@ -60,6 +70,24 @@ def main(argv: list[str] | None = None) -> int:
             reports[name] = json.loads((out / "tune_report.json").read_text())
             rec.figure(f"{name}_wall_s", round(reports[name]["wall_time_s"], 1),
                        f"{reports[name]['wall_time_s']:.1f} ({reports[name]['backend']})")
+            if not args.records_of:
+                rec.figure(f"{name}_cpu_s", round(cpu[name], 1))
+        split = {name: json.loads((root / name / "tune_state.json").read_text())["generations"]
+                 for name in backends}
+    for name in ("dask", "processes"):
+        ratio = reports["serial"]["wall_time_s"] / reports[name]["wall_time_s"]
+        rec.figure(f"{name}_speedup", round(ratio, 2), f"{ratio:.2f}x serial ({args.workers} workers)")
+    tasks = sorted(g["tasks"] for g in split["processes"])
+    rec.figure("tasks_per_generation", tasks[len(tasks) // 2],
+               f"{tasks[len(tasks) // 2]} (min {tasks[0]}, max {tasks[-1]}; {args.workers} workers)")
+    scenarios = len(reports["serial"]["scenarios"]) - 1
+    many = sorted(_tasks_for(g, 16, scenarios) for g in split["serial"])
+    rec.figure("tasks_per_generation_16", many[len(many) // 2],
+               f"{many[len(many) // 2]} (min {many[0]}, max {many[-1]})")
+    rec.figure("critical_path_runs", max(g["critical_path_runs"] for g in split["processes"]))
+    rec.line("the machine may be shared (its load average before and after is recorded): the "
+             "ratios compare runs made back to back in this script, the task counts and the "
+             "critical path do not depend on the load")
     serial = reports["serial"]
     rec.figure("gain_sets", serial["evaluations"]["gain_sets"])
     rec.figure("runs", serial["evaluations"]["runs"])
@@ -76,6 +104,24 @@ def main(argv: list[str] | None = None) -> int:
                and all(values.get(k) == v for k, v in flat.items()))
     rec.write()
     return 0
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and of its children that have ended (the workers)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def _tasks_for(generation: dict, workers: int, scenarios: int) -> int:
+    """Tasks of a generation for ``workers`` workers: its nominal runs and the scenario runs of
+    each candidate feasible there, chunked as the batch engine chunks them."""
+    from flexdesign.study import chunk_size
+
+    fitness = generation["fitness"]
+    feasible_nominal = sum(f < 2e9 for f in fitness)  # tier 2: failed on the nominal plant
+    n = len(fitness)
+    return (-(-n // chunk_size(n, workers))
+            + feasible_nominal * -(-scenarios // chunk_size(scenarios, workers)))
 
 
 if __name__ == "__main__":

@@ -26,8 +26,10 @@ as with ``"own"``).
 
 How it runs: runs are split into chunks of consecutive run indices (``BatchOptions.chunk_size``,
 by default :func:`flexdesign.study.chunk_size` of the runs and the backend's workers); a chunk is
-one task for a backend (:class:`SerialBackend`, :class:`ProcessBackend`,
-:class:`DaskBackend`).  In a worker, each run's structure (:func:`flexdesign.closedloop.
+one task for a backend (:mod:`flexdesign.backends`: :class:`SerialBackend`,
+:class:`ProcessBackend`, :class:`DaskBackend`).  :func:`run_staged` runs two stages of runs where
+the first runs' rows decide the second's, each second-stage run started as soon as the first run
+it belongs to is done.  In a worker, each run's structure (:func:`flexdesign.closedloop.
 structure_key`: N, estimator, delay, ...) selects a loop that is built and compiled once per
 process and cached; a run then costs its parameter vector and one call of
 :meth:`flexdesign.simulate.CompiledLoop.run`, no rebuild and no Python per sample.  RK4 sub-steps:
@@ -49,16 +51,15 @@ from __future__ import annotations
 
 import io
 import math
-import os
-import sys
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
+from .backends import DaskBackend, ProcessBackend, SerialBackend, make_backend
 from .cache import LruCache
 from .closedloop import (
     law_state_variables,
@@ -89,6 +90,8 @@ __all__ = [
     "DaskBackend",
     "make_backend",
     "run_batch",
+    "StagedResult",
+    "run_staged",
     "run_metrics",
     "simulation_columns",
     "tables_identical",
@@ -121,10 +124,6 @@ _DESIGN = ("design", "str", "", "BatchOptions.design 'nominal': 'nominal' when t
            "values were designed on its nominal parameter set and held fixed, 'own' when its law "
            "has none")
 _RUN = ("run", "int", "1", "run index")
-#: The rules of a backend's workers and of its kind (``--workers``, ``--backend``).
-_WORKERS = FieldInfo("", "parallel workers", "count")
-_BACKEND = FieldInfo("", "a Dask cluster or a local process pool", "choice",
-                     choices=("dask", "processes"))
 
 
 class Evaluator(Protocol):
@@ -321,6 +320,19 @@ def _schema(spec: Sequence[tuple[str, str, str]]):
     return pa.schema(fields_)
 
 
+_BASES: LruCache[ParameterSet] = LruCache(
+    "batch.base_sets", maxsize=4,
+    holds="the base parameter set of a worker's tasks, one object per fingerprint: every task "
+          "arrives with its own unpickled copy, whose NaN fields (link.length, ...) equal no "
+          "other copy's, so the caches keyed by it (designs, calibrations) would miss each task")
+
+
+def _interned(base: ParameterSet) -> ParameterSet:
+    """The process's one object for ``base``'s values (the first one seen): measured, a worker
+    calibrated the link and designed the law again for every chunk (0.25 s, six runs' worth)."""
+    return _BASES.get((fingerprint({"base": base.as_dict(), "name": base.name}),), lambda: base)
+
+
 def run_chunk(task: _Task):
     """Evaluate one chunk (the unit of work of every backend): a pyarrow Table incl. timings.
 
@@ -331,6 +343,7 @@ def run_chunk(task: _Task):
     import pyarrow as pa
     from threadpoolctl import threadpool_limits
 
+    task = replace(task, base=_interned(task.base))
     rows, timings = [], []
     with threadpool_limits(limits=1):
         for j, overrides in enumerate(task.overrides):
@@ -364,227 +377,6 @@ def tables_identical(a, b) -> bool:
         elif not x.equals(y):
             return False
     return True
-
-
-# -- backends ------------------------------------------------------------------------------------
-
-class SerialBackend:
-    """Evaluate chunks one after the other in this process."""
-
-    workers = 1
-    description = "serial"
-
-    def map(self, fn: Callable, tasks: Sequence[Any], keys: Sequence[str]) -> Iterator[tuple[int, Any]]:
-        """Yield ``(task position, result)`` as tasks finish."""
-        for i, task in enumerate(tasks):
-            yield i, fn(task)
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def _worker_pid(pause: float) -> int:
-    time.sleep(pause)
-    return os.getpid()
-
-
-class ProcessBackend(SerialBackend):
-    """Chunks on local worker processes (``concurrent.futures.ProcessPoolExecutor``, spawned).
-
-    The pool is kept between :func:`run_batch` calls (workers keep their compiled loops); a pool
-    broken by a dying worker is restarted and the chunks that had not finished are resubmitted
-    (at most ``restarts`` times).
-    """
-
-    def __init__(self, workers: int, *, restarts: int = 3) -> None:
-        check("workers", _WORKERS, workers)
-        self.workers = workers
-        self.restarts = restarts
-        self.description = f"{workers} local processes"
-        self._pool = None
-
-    def _executor(self):
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        if self._pool is None:
-            # one BLAS/OpenMP thread per worker (as Dask's nanny does): the workers are the
-            # parallelism; a multi-threaded BLAS in each would oversubscribe the cores
-            saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-            os.environ.update(dict.fromkeys(_THREAD_VARS, "1"))
-            try:
-                self._pool = ProcessPoolExecutor(self.workers,
-                                                 mp_context=multiprocessing.get_context("spawn"))
-                # start every worker now (the pool spawns them on demand): otherwise the first one
-                # up takes the first chunks while the others are still importing
-                pids: set[int] = set()
-                for _ in range(50):
-                    pids |= set(self._pool.map(_worker_pid, [0.2] * self.workers))
-                    if len(pids) >= self.workers:
-                        break
-            finally:
-                for k, v in saved.items():
-                    if v is None:
-                        os.environ.pop(k, None)
-                    else:
-                        os.environ[k] = v
-        return self._pool
-
-    def map(self, fn: Callable, tasks: Sequence[Any], keys: Sequence[str]) -> Iterator[tuple[int, Any]]:
-        from concurrent.futures import FIRST_COMPLETED, wait
-        from concurrent.futures.process import BrokenProcessPool
-
-        pending = set(range(len(tasks)))
-        restarts = 0
-        while pending:
-            pool = self._executor()
-            futures = {pool.submit(fn, tasks[i]): i for i in sorted(pending)}
-            try:
-                while futures:
-                    done, _ = wait(futures, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        i = futures.pop(fut)
-                        result = fut.result()
-                        pending.discard(i)
-                        yield i, result
-            except BrokenProcessPool:
-                restarts += 1
-                self._pool = None
-                if restarts > self.restarts:
-                    raise
-                print(f"flexdesign batch: a worker process died; restarting the pool and "
-                      f"resubmitting {len(pending)} chunk(s)", file=sys.stderr)
-
-    def close(self) -> None:
-        """Shut the worker processes down."""
-        if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
-            self._pool = None
-
-
-#: Seconds a Dask scheduler given by its address has to answer before the study is refused.
-SCHEDULER_TIMEOUT_S = 10.0
-
-
-def _scheduler_address(address: Any) -> str:
-    """``address`` checked to be a Dask scheduler's ``tcp://host:port`` (or ``host:port``; the
-    schemes tls, ws, wss, ucx too), else a ParameterError naming --scheduler and that form."""
-    from distributed.comm import registry
-    from distributed.comm.addressing import parse_address, parse_host_port
-
-    form = "expected a Dask scheduler address tcp://host:port (e.g. tcp://127.0.0.1:8786)"
-    if not isinstance(address, str):
-        raise ParameterError(f"--scheduler: {form}, got {address!r}")
-    try:
-        scheme, location = parse_address(address, strict=False)
-        host, port = parse_host_port(location)
-    except ValueError as exc:
-        raise ParameterError(f"--scheduler: {form}, got {address!r} ({exc})") from None
-    if scheme not in registry.backends or scheme == "inproc":
-        raise ParameterError(f"--scheduler: {form}, got {address!r} (unknown scheme {scheme!r})")
-    if not host or not 1 <= port <= 65535:
-        raise ParameterError(f"--scheduler: {form}, got {address!r} "
-                             + ("(no host)" if not host else f"(port {port} is not 1..65535)"))
-    return address
-
-
-#: Dask settings of the LocalCluster's workers (no statistical profiler, a slow system monitor).
-_QUIET_WORKERS = {"distributed.worker.profile.enabled": False,
-                  "distributed.admin.system-monitor.interval": "5s"}
-
-
-class DaskBackend(SerialBackend):
-    """Chunks on a Dask cluster: a ``LocalCluster`` of ``workers`` single-threaded processes, or
-    the existing scheduler at ``address`` (its workers need ``flexdesign`` importable).
-
-    A worker that dies mid-chunk costs only that chunk: the scheduler reschedules it on another
-    worker; chunks that raise are retried ``retries`` times.
-    """
-
-    def __init__(self, *, workers: int | None = None, address: str | None = None,
-                 retries: int = 2) -> None:
-        import dask
-        from dask.distributed import Client, LocalCluster
-
-        if (workers is None) == (address is None):
-            raise ParameterError("dask backend: give either workers or a scheduler address")
-        self.cluster = None
-        if address is None:
-            check("workers", _WORKERS, workers)
-            # the workers' statistical profiler (a stack sample every 10 ms) and a system monitor
-            # twice a second cost 10-20 % of a compiled loop's throughput on two cores; a study's
-            # workers need neither (measured with benchmarks/batch.py)
-            # no dashboard; the scheduler's HTTP server (health routes) on a free port, not 8787:
-            # a second cluster on the machine would warn "Port 8787 is already in use"
-            with dask.config.set(_QUIET_WORKERS):
-                self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                            processes=True, dashboard_address=None,
-                                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
-            self.client = Client(self.cluster)
-            self.description = f"Dask LocalCluster, {workers} workers"
-        else:
-            address = _scheduler_address(address)
-            try:
-                self.client = Client(address, timeout=f"{SCHEDULER_TIMEOUT_S:g}s")
-            except (OSError, TimeoutError) as exc:
-                raise ParameterError(f"--scheduler: no Dask scheduler answered at {address} within "
-                                     f"{SCHEDULER_TIMEOUT_S:g} s: is one running there (dask "
-                                     f"scheduler) and reachable? ({exc})") from None
-            self.description = f"Dask scheduler {address}"
-        self.workers = max(1, sum(self.client.nthreads().values()))
-        self.retries = retries
-
-    def map(self, fn: Callable, tasks: Sequence[Any], keys: Sequence[str]) -> Iterator[tuple[int, Any]]:
-        from dask.distributed import as_completed
-
-        futures = [self.client.submit(fn, task, key=key, retries=self.retries)
-                   for task, key in zip(tasks, keys, strict=True)]
-        position = {f.key: i for i, f in enumerate(futures)}
-        for fut, result in as_completed(futures, with_results=True):
-            yield position[fut.key], result
-            fut.release()
-
-    def close(self) -> None:
-        """Close the client (and the LocalCluster it started)."""
-        self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
-
-
-def make_backend(*, workers: int | None = None, scheduler: str | None = None,
-                 dask: bool | None = None, backend: str | None = None):
-    """The backend a command line asks for: serial (no workers), local processes (``workers``
-    with ``backend="processes"`` or ``dask=False``), a Dask LocalCluster (``workers`` with
-    ``backend="dask"``, the command line's default, or ``dask=True``) or a Dask scheduler
-    (``scheduler``).
-
-    Raises
-    ------
-    ParameterError
-        Naming the options (``--workers`` ...): both workers and a scheduler, or a backend
-        without workers.
-    """
-    if scheduler is not None and workers is not None:
-        raise ParameterError("--workers, --scheduler: give one of them")
-    if backend is not None:
-        if workers is None:
-            raise ParameterError(f"--backend {backend}: needs --workers N")
-        check("--backend", _BACKEND, backend)
-        dask = backend == "dask"
-    if scheduler is not None:
-        return DaskBackend(address=scheduler)
-    if workers is None or workers == 1 and not dask:
-        return SerialBackend()
-    return DaskBackend(workers=workers) if dask else ProcessBackend(workers)
 
 
 # -- the batch -----------------------------------------------------------------------------------
@@ -739,9 +531,8 @@ def run_batch(base: ParameterSet, overrides: Sequence[Mapping[str, Any]], *,
     if folder is not None:
         parts = _prepare_folder(folder, digest, len(overrides), size, starts, schema, resume)
     todo = [s for s in starts if s not in parts]
-    tasks = [_Task(base, s, tuple(overrides[s:s + size]), options, tuple(evaluators), spec)
-             for s in todo]
-    keys = [f"flexdesign-chunk-{digest[:16]}-{size}-{s}" for s in todo]  # a chunk's identity
+    tasks, keys = _tasks(base, overrides, options, evaluators, spec, size, todo,
+                         f"flexdesign-chunk-{digest[:16]}-{size}")
     with Progress(len(overrides), unit="run", initial=sum(len(parts[s]) for s in parts),
                   enabled=progress) as bar:
         for i, table in backend.map(run_chunk, tasks, keys):
@@ -756,6 +547,113 @@ def run_batch(base: ParameterSet, overrides: Sequence[Mapping[str, Any]], *,
     return BatchResult(table=table, timings=whole.select(timing_names), chunks_computed=len(todo),
                        chunks_reused=len(starts) - len(todo),
                        wall_time_s=time.perf_counter() - start_time)
+
+
+def _tasks(base: ParameterSet, overrides: Sequence[Mapping[str, Any]], options: BatchOptions,
+           evaluators: Sequence[Any], spec: tuple, size: int, starts: Sequence[int],
+           prefix: str) -> tuple[list[_Task], list[str]]:
+    """The chunks starting at ``starts`` (``size`` runs each) and their keys (``prefix-start``:
+    a chunk's identity on a Dask cluster)."""
+    tasks = [_Task(base, s, tuple(overrides[s:s + size]), options, tuple(evaluators), spec)
+             for s in starts]
+    return tasks, [f"{prefix}-{s}" for s in starts]
+
+
+@dataclass(frozen=True)
+class StagedResult:
+    """Output of :func:`run_staged`.
+
+    Attributes
+    ----------
+    first : pyarrow.Table
+        One row per run of the first stage, in run order (as :attr:`BatchResult.table`).
+    then : tuple of (pyarrow.Table or None)
+        Per first run, the rows of the runs it called for, in their order (None: none).
+    tasks : int
+        Tasks the backend ran (chunks of both stages).
+    critical_path_runs : int
+        Runs one after the other with a worker free for every task: the longest chunk of the
+        first stage plus the longest of the second (what bounds the call's wall time however
+        many workers there are).
+    wall_time_s : float
+        Wall time of the call.
+    """
+
+    first: Any
+    then: tuple[Any, ...]
+    tasks: int
+    critical_path_runs: int
+    wall_time_s: float
+
+
+def run_staged(base: ParameterSet, first: Sequence[Mapping[str, Any]],
+               then: Callable[[int, dict[str, Any]], Sequence[Mapping[str, Any]]], *,
+               options: BatchOptions | None = None, evaluators: Sequence[Evaluator] = (),
+               backend: Any = None) -> StagedResult:
+    """Runs in two stages with no barrier between them: the runs ``first`` and, as soon as the
+    row of first run ``i`` is known, the runs ``then(i, row)`` (overrides; empty: none).
+
+    A study whose first runs decide which others are worth making (a tuner's nominal plant
+    before its scenarios) thus keeps every worker busy: the second stage of one first run
+    starts while other first runs still run, with no wait for the slowest of them.  Each
+    stage's runs are split into chunks of :func:`flexdesign.study.chunk_size` of its own runs and
+    the backend's workers (``options.chunk_size``: that size), each a task of the backend.
+    ``then`` sees one row at a time, so the runs made and every row are the same on every
+    backend, whatever order the chunks finish in.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`run_batch` (bad options, override types, an evaluator without ``design=``).
+    """
+    import pyarrow as pa
+
+    start_time = time.perf_counter()
+    options = options or BatchOptions()
+    backend = backend or SerialBackend()
+    first = [dict(o) for o in first]
+    if not first:
+        raise ParameterError("runs: need at least one run")
+    if options.design == "nominal":
+        _check_design_evaluators(evaluators)
+    workers = getattr(backend, "workers", 1)
+    prefix = f"flexdesign-staged-{_fingerprint(base, first, options, evaluators)[:16]}"
+    where: list[tuple[int | None, int]] = []  # per task: (None: first stage, else i; start)
+    longest = [0, 0]  # chunk sizes: of the first stage, of the second
+
+    def chunks(overrides: list[dict[str, Any]], owner: int | None, key: str):
+        size = options.chunk_size or chunk_size(len(overrides), workers)
+        starts = list(range(0, len(overrides), size))
+        spec = _schema_spec(base, overrides, options, evaluators)
+        where.extend((owner, s) for s in starts)
+        stage = int(owner is not None)
+        longest[stage] = max(longest[stage], size)
+        return _tasks(base, overrides, options, evaluators, spec, size, starts, key)
+
+    def more(position: int, table) -> list[tuple[_Task, str]]:
+        owner, start = where[position]
+        if owner is not None:
+            return []
+        out: list[tuple[_Task, str]] = []
+        for j, row in enumerate(table.drop_columns(list(TIMING_COLUMNS)).to_pylist()):
+            runs = [dict(o) for o in then(start + j, row)]
+            if runs:
+                tasks, keys = chunks(runs, start + j, f"{prefix}-{start + j}")
+                out += zip(tasks, keys, strict=True)
+        return out
+
+    tasks, keys = chunks(first, None, f"{prefix}-first")
+    parts: dict[tuple[int | None, int], Any] = {}
+    for position, table in backend.map(run_chunk, tasks, keys, more):
+        parts[where[position]] = table.drop_columns(list(TIMING_COLUMNS))
+
+    def joined(owner: int | None):
+        mine = sorted(s for o, s in parts if o == owner)
+        return pa.concat_tables([parts[owner, s] for s in mine]).combine_chunks() if mine else None
+
+    return StagedResult(first=joined(None), then=tuple(joined(i) for i in range(len(first))),
+                        tasks=len(where), critical_path_runs=sum(longest),
+                        wall_time_s=time.perf_counter() - start_time)
 
 
 _MANIFEST = "manifest.json"

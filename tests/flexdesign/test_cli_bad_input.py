@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from flexdesign import batch
+from flexdesign import backends, batch
 from flexdesign.cli import main
 from flexdesign.closedloop import structure_difference, structure_key
 from flexdesign.errors import CalibrationError, ParameterError
@@ -140,7 +140,7 @@ def _closed_port() -> int:
 
 
 def test_an_unreachable_scheduler_exits_2_saying_none_answered(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(batch, "SCHEDULER_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(backends, "SCHEDULER_TIMEOUT_S", 1.0)
     address = f"tcp://127.0.0.1:{_closed_port()}"
     err = _bad_input(["robustness", "--uncertainty", str(EXAMPLES / "uncertainty.toml"),
                       "--scheduler", address, "--out", str(tmp_path / "r")], capsys)
@@ -150,7 +150,7 @@ def test_an_unreachable_scheduler_exits_2_saying_none_answered(tmp_path, capsys,
 def test_the_library_checks_the_address_too():
     with pytest.raises(ParameterError, match="tcp://host:port"):
         batch.make_backend(scheduler="localhost")
-    assert batch._scheduler_address("127.0.0.1:8786") == "127.0.0.1:8786"  # Dask's tcp default
+    assert backends._scheduler_address("127.0.0.1:8786") == "127.0.0.1:8786"  # Dask's tcp default
 
 
 # -- 4. validate-fmu on what is not a (whole) FMU ------------------------------------------------------

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+import flexdesign.backends
 import flexdesign.batch
 from flexdesign import cli
 from flexdesign.cli import main
@@ -90,7 +91,7 @@ def test_study_options_are_checked_naming_the_options(tmp_path, capsys):
 
 
 def test_a_failed_scheduler_connection_leaves_nothing_behind(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(flexdesign.batch, "SCHEDULER_TIMEOUT_S", 1.0)  # not 10 s of waiting
+    monkeypatch.setattr(flexdesign.backends, "SCHEDULER_TIMEOUT_S", 1.0)  # not 10 s of waiting
     spec = tmp_path / "spec.toml"
     spec.write_text(SPEC)
     out = tmp_path / "study"
