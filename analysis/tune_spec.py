@@ -5,7 +5,7 @@
 runs a spec is :mod:`flexdesign.analysis.tune`, the fitness :mod:`flexdesign.analysis.tune_fitness`.
 
 The tuning spec (TOML, :func:`load_tune_spec`; the built-in default is ``analysis/tune_default.toml``,
-:func:`default_tune_spec`)::
+:func:`default_tune_spec`) is documented in ``docs/tune.md``; in short::
 
     method = "cma-es"      # the only method
     budget = 600           # candidate gain sets (each evaluated on every scenario)
@@ -14,11 +14,14 @@ The tuning spec (TOML, :func:`load_tune_spec`; the built-in default is ``analysi
     sigma0 = 0.25          # initial step in normalised coordinates
     duration = 30.0        # simulated time per run, s
 
-    [variables.controller.k]          # a number: low / high (default start / factor, start * factor,
-    low = 0.5                         # factor = 10), scale = "log" (default when low > 0) or "linear"
+    # [variables] omitted: every key of the law with a Parameter.tune range, over that range
+    [variables.controller.k]          # listed: only the listed keys are searched; a number: low /
+    low = 0.5                         # high (default: the law's tune range, else start / factor ..
+                                      # start * factor, factor = 10), scale = "log" (default when
+                                      # low > 0) or "linear"
     [variables.controller.Gamma.F_C]  # adaptation gains are controller keys too
     [variables.controller.regressor_velocity]
-    choices = ["actual", "reference", "desired"]
+    choices = ["actual", "reference", "desired"]   # default: the law's tune values, else all
 
     [objective]
     risk = "worst"                    # or "mean" over the nominal plant and the scenarios
@@ -66,7 +69,13 @@ from pathlib import Path
 from typing import Any
 
 from flexdesign.controllers import get_law, law_for
-from flexdesign.defaults import DELAY_SAMPLES, DURATION_S, MAX_CHECK_MODES, TUNE_MIN_POPULATION
+from flexdesign.defaults import (
+    DELAY_SAMPLES,
+    DURATION_S,
+    MAX_CHECK_MODES,
+    TUNE_MIN_POPULATION,
+    TUNE_RANGE_FACTOR,
+)
 from flexdesign.errors import CalibrationError, ParameterError
 from flexdesign.metrics import METRICS, tunable_names
 from flexdesign.params import RENAMED_KEYS, ParameterSet, key_info, read_toml
@@ -353,17 +362,25 @@ _DEFAULT = {f.name: f.default for f in fields(TuneSpec)}
 
 # -- parsing -------------------------------------------------------------------------------------
 
+def _tune_ranges(base: ParameterSet) -> dict[str, Any]:
+    """The law's ``Parameter.tune`` by configuration key (``controller.<key>``): the design
+    variables a spec without ``[variables]`` gets, and the bounds of a listed one it gives none."""
+    return {f"controller.{p.key}": p.tune for p in law_for(base).parameters
+            if p.tune is not None and not p.designed}
+
+
 def _variable(base: ParameterSet, key: str, opts: Any, start: Any,
               source: str) -> DesignVariable:
     info = key_info(base, key)
     where = f"variables.{key}"
     if not isinstance(opts, Mapping):
         raise _fail(source, where, "expected a table (low / high / factor / scale, or choices)")
+    law_range = _tune_ranges(base).get(key)
     if info.rule == "choice":
         extra = sorted(set(opts) - {"choices"})
         if extra:
             raise _fail(source, where, f"a choice takes only choices, not {', '.join(extra)}")
-        choices = opts.get("choices", list(info.choices))
+        choices = opts.get("choices", list(law_range or info.choices))
         if not isinstance(choices, list) or len(choices) < 2 or len(set(choices)) != len(choices) \
                 or any(c not in info.choices for c in choices):
             raise _fail(source, where, f"choices must be at least two distinct values of "
@@ -378,13 +395,18 @@ def _variable(base: ParameterSet, key: str, opts: Any, start: Any,
     if extra:
         raise _fail(source, where, f"a number takes low, high, factor and scale, not "
                                    f"{', '.join(extra)}")
-    factor = _checked(source, f"{where}.factor", opts.get("factor", 10.0), "variables.factor")
+    factor = _checked(source, f"{where}.factor", opts.get("factor", TUNE_RANGE_FACTOR),
+                      "variables.factor")
     if factor <= 1:
         raise _fail(source, f"{where}.factor", f"must be > 1, got {factor:g}")
     bounds = {}
     for b in ("low", "high"):
         if b in opts:
             bounds[b] = _checked(source, f"{where}.{b}", opts[b], f"variables.{b}")
+        elif law_range is not None and "factor" not in opts:
+            # the law's range (Parameter.tune), widened to hold a start the config put outside it
+            bounds[b] = (min(float(law_range[0]), start) if b == "low"
+                         else max(float(law_range[1]), start))
         elif not start > 0:
             raise _fail(source, where, f"the start value {start:g} has no factor range: give low "
                                        "and high")
@@ -407,7 +429,26 @@ def _variable(base: ParameterSet, key: str, opts: Any, start: Any,
     return DesignVariable(key, scale, start, low=low, high=high, unit=info.unit)
 
 
+def _law_variables(base: ParameterSet, source: str) -> dict[str, Any]:
+    """``[variables]`` in TOML layout for the law's tunable keys (each with no options: its
+    bounds are its ``Parameter.tune``)."""
+    ranges = _tune_ranges(base)
+    if not ranges:
+        raise _fail(source, "variables", f"none given, and law {law_for(base).name!r} declares no "
+                    "tunable parameter (Parameter.tune): list [variables.controller.<key>]")
+    variables: dict[str, Any] = {}
+    for key in ranges:
+        *path, name = key.split(".")
+        table = variables
+        for part in path:
+            table = table.setdefault(part, {})
+        table[name] = {}
+    return variables
+
+
 def _variables(base: ParameterSet, data: Any, source: str) -> tuple[DesignVariable, ...]:
+    if data is None:  # not listed: the law's tunable parameters
+        data = _law_variables(base, source)
     if not isinstance(data, Mapping) or not data:
         raise _fail(source, "variables", "needs at least one design variable "
                                          "([variables.controller.<key>])")
@@ -614,33 +655,17 @@ def load_tune_spec(path: str | Path, base: ParameterSet) -> TuneSpec:
 
 
 def default_tune_spec(base: ParameterSet) -> TuneSpec:
-    """The built-in spec (``analysis/tune_default.toml``), around ``base``'s gains.
+    """The built-in spec (``analysis/tune_default.toml``, docs/tune.md) around ``base``'s start.
 
-    For a law other than the paper's (and its baselines), the design variables are the law's
-    tunable parameters over their ``tune`` ranges (:class:`flexdesign.controllers.Parameter`);
+    It lists no design variables, so they are the configured law's tunable parameters over their
+    ``tune`` ranges (:class:`flexdesign.controllers.Parameter`), the paper's law as any other;
     objective, constraints and scenarios are the built-in spec's, as the law's
-    :meth:`~flexdesign.controllers.Law.tune_spec` changes them (``pd_strain``: an absolute limit
-    on the voltage noise).
+    :meth:`~flexdesign.controllers.Law.tune_spec` changes them (no built-in law changes them).
     """
     text = (resources.files("flexdesign.analysis") / "tune_default.toml").read_text("utf-8")
-    data = tomllib.loads(text)
     law = law_for(base)
     source = "built-in tune spec"
     if not law.same_table(get_law("adaptive")):
         source += f" for law {law.name!r}"
-        variables: dict[str, Any] = {}
-        for par in law.parameters:
-            if par.tune is None:
-                continue
-            *path, name = par.key.split(".")
-            table = variables
-            for part in path:
-                table = table.setdefault(part, {})
-            low, high = par.tune
-            table[name] = {"low": low, "high": high} | ({} if low > 0 else {"scale": "linear"})
-        if not variables:
-            raise TuneSpecError(f"law {law.name!r} declares no tunable parameter (Parameter.tune); "
-                                "give a spec with --spec")
-        data["variables"] = {"controller": variables}
-        data = law.tune_spec(data)  # the law's own changes (Law.tune_spec)
+    data = law.tune_spec(tomllib.loads(text))  # the law's own changes (Law.tune_spec)
     return parse_tune_spec(data, base, source=source)

@@ -15,6 +15,7 @@ __all__ = [
     "DELAY_SAMPLES",
     "MAX_CHECK_MODES",
     "TUNE_MIN_POPULATION",
+    "TUNE_RANGE_FACTOR",
     "OUT_DIR",
     "FMI_VERSION",
     "FMU_INTERFACE",
@@ -61,6 +62,9 @@ MAX_CHECK_MODES = 8
 #: Smallest CMA-ES population of a tuning spec (CMA-ES needs two candidates per generation to rank
 #: them); a tuning budget is at least the spec's population, one generation.
 TUNE_MIN_POPULATION = 2
+#: Range of a tuning spec's variable that gives no bounds and has no ``Parameter.tune`` range of its
+#: law: start / factor .. start * factor (docs/tune.md).
+TUNE_RANGE_FACTOR = 10.0
 #: Folder the commands write into unless told otherwise (``--out``): each command its own
 #: ``OUT_DIR/<command>`` (:func:`flexdesign.options.out_default`).
 OUT_DIR = "results"

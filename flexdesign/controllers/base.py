@@ -185,8 +185,10 @@ class Parameter:
         ``"choice"``, ``"bool"`` or ``"count"`` (an integer >= 1).
     choices : tuple of str
         The admissible strings of a choice.
-    tune : (float, float), optional
-        Default design range of ``flexdesign tune`` (None: not tuned by default).
+    tune : (float, float) or tuple of str, optional
+        What ``flexdesign tune`` searches by default (None: not tuned by default): a number's
+        range (low, high), or for a choice the values searched (two or more of ``choices``).
+        The built-in spec's design variables are these (docs/tune.md).
     symbolic : bool
         For numbers: a symbol of the compiled loop (default).  False for a number read only when
         the loop starts, e.g. the initial value of a state, or only by :meth:`Law.design`, e.g. a
@@ -206,7 +208,7 @@ class Parameter:
     default: float | str | bool = math.nan
     rule: str = "positive"
     choices: tuple[str, ...] = ()
-    tune: tuple[float, float] | None = None
+    tune: tuple[float, float] | tuple[str, ...] | None = None
     symbolic: bool = True
     designed: bool = False
     basis: str = "nominal"
@@ -523,7 +525,16 @@ def _check_parameters(law: Any, source: str) -> dict[str, Any]:
             config[p.key] = check_value("controller", p.key, p.info, p.default)
         except ParameterError as exc:
             raise _fail(law, f"default of {exc}", source) from None
-        if p.tune is not None:
+        if p.tune is not None and p.rule == "choice":
+            ok = (isinstance(p.tune, tuple) and len(p.tune) >= 2
+                  and len(set(p.tune)) == len(p.tune) and all(v in p.choices for v in p.tune))
+            if not ok:
+                raise _fail(law, f"parameter {p.key!r}: tune of a choice must be two or more "
+                                 f"distinct values of its choices, got {p.tune!r}", source)
+            if p.default not in p.tune:
+                raise _fail(law, f"parameter {p.key!r}: default {p.default!r} is not among its "
+                                 f"tune values {p.tune!r}", source)
+        elif p.tune is not None:
             ok = (isinstance(p.tune, tuple) and len(p.tune) == 2
                   and all(isinstance(v, int | float) and not isinstance(v, bool)
                           and math.isfinite(v) for v in p.tune) and p.tune[0] < p.tune[1])
@@ -531,8 +542,8 @@ def _check_parameters(law: Any, source: str) -> dict[str, Any]:
                 raise _fail(law, f"parameter {p.key!r}: tune must be (low, high) with finite "
                                  f"low < high, got {p.tune!r}", source)
             if p.structural:
-                raise _fail(law, f"parameter {p.key!r}: only numbers can be tuned (not a "
-                                 f"{p.rule})", source)
+                raise _fail(law, f"parameter {p.key!r}: only numbers and choices can be "
+                                 f"tuned (not a {p.rule})", source)
             lo, hi = p.tune
             if not lo <= config[p.key] <= hi:
                 raise _fail(law, f"parameter {p.key!r}: default {config[p.key]:g} lies outside "

@@ -18,15 +18,14 @@ the default :meth:`~flexdesign.controllers.Law.limited`, and the drive clips its
 Defaults: checked on the preset plant with ``flexdesign check`` (``tests/analysis/test_laws.py``);
 tuning ranges a decade around them, and K_p up to 2000
 V/rad, K_d up to 100 V.s/rad: without integral action the hub sticks as soon as the voltage falls
-inside the stiction band, so the dwell error is bounded by F_S / K_p only.  The built-in tuning
-spec's 0.01 rad on every scenario (Coulomb and stiction levels +30 %: F_S = 8.1 V) was met by no
-gain set with K_p <= 200 (150 candidates); K_p = 300, K_d = 18.8 holds 0.006 rad with both
-levels +30 %.
+inside the stiction band, so the dwell error is bounded by F_S / K_p only.  A dwell limit of
+0.01 rad on every scenario (the built-in tuning spec's until issue 27; Coulomb and stiction levels
++30 %: F_S = 8.1 V) was met by no gain set with K_p <= 200 (150 candidates); K_p = 300,
+K_d = 18.8 holds 0.006 rad with both levels +30 %.
 """
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Mapping
 from typing import Any
 
@@ -63,16 +62,6 @@ class PdStrainLaw(Law):
         u = (-p["K_p"] * e - p["K_d"] * e_dot + p["K_s"] * moment_dot
              + p["F_ff"] * ca.tanh(y.theta_d_dot / p["gamma_ff"]))
         return Outputs(u=u, next=ca.SX(0, 1))
-
-    def tune_spec(self, spec: dict[str, Any]) -> dict[str, Any]:
-        """The built-in spec with an absolute limit on the voltage noise, 0.35 V RMS above 50 Hz
-        on every scenario (the default gains give 0.349 V on the nominal plant), instead of the
-        start's own value per scenario: where a draw estimates the velocity exactly the default
-        gains give 0.002 V, a bound no gain set stiff enough for the dwell limit meets (none of
-        150 candidates was feasible)."""
-        out = copy.deepcopy(spec)
-        out["constraints"]["metrics"]["control_hf_rms_V"] = {"max": 0.35}
-        return out
 
     def design(self, context: DesignContext, config: Mapping[str, Any]) -> dict[str, float]:
         """The gauge's moment calibration: the plant's EI (``basis="plant"``: calibrated on the

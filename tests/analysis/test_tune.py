@@ -173,8 +173,10 @@ def test_default_spec_is_the_documented_one():
     assert {"controller.k", "controller.k_m", "controller.K_r", "controller.gamma_1",
             "controller.regressor_velocity"} <= keys
     assert spec.risk == "worst" and spec.delay_samples == 1 and spec.duration == 30.0
-    assert {lim.metric for lim in spec.limits} == {"dwell_error_max_rad", "move_error_max_rad",
-                                                   "control_hf_rms_V"}
+    # no metric limit: the errors and the noise are traded in the objective (docs/tune.md)
+    assert spec.limits == ()
+    assert dict(spec.weights) == {"dwell_error_max_rad": 1.0, "move_error_max_rad": 1.0,
+                                  "control_hf_rms_V": 1.0}
     names = spec.scenario_names()
     assert len(names) == len(spec.scenario_overrides()) == 16
     assert names[0] == "nominal" and names[8] == "draw 8"

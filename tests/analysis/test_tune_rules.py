@@ -114,7 +114,7 @@ def test_convergence_check_verdict_and_divergence():
 
 
 def test_absolute_metric_limit_on_both_sides():
-    s = default_tune_spec(BASE)  # dwell_error_max_rad <= 0.01 rad
+    s = spec({"metrics": {"dwell_error_max_rad": {"max": 0.01}}})
     assert violation(row(dwell_error_max_rad=0.0099), s, None, nominal=False)[0] == 0.0
     assert violation(row(dwell_error_max_rad=0.01), s, None, nominal=False)[0] == 0.0
     v, why = violation(row(dwell_error_max_rad=0.012), s, None, nominal=False)
@@ -122,7 +122,7 @@ def test_absolute_metric_limit_on_both_sides():
 
 
 def test_relative_metric_limit_on_both_sides_and_the_tighter_of_two_limits():
-    s = default_tune_spec(BASE)  # move_error_max_rad and control_hf_rms_V <= 1 x start
+    s = spec({"metrics": {"move_error_max_rad": {"max_relative": 1.0}}})  # <= 1 x start
     ref = {"move_error_max_rad": 0.04, "control_hf_rms_V": 0.25}
     assert violation(row(move_error_max_rad=0.039), s, ref, nominal=False)[0] == 0.0
     v, why = violation(row(move_error_max_rad=0.05), s, ref, nominal=False)

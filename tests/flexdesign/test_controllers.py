@@ -84,6 +84,14 @@ def test_a_law_file_is_found_relative_to_its_config_and_runs(tmp_path):
     (("u_p = -p[\"K_p\"] * (y.theta - y.theta_d)", "u_p = -ca.SX.sym('k') * y.theta"),
      r"depend on symbols that are not the law's state, inputs or parameters: \['k'\]"),
     (("tune=(1.0, 100.0)", "tune=(20.0, 100.0)"), r"default 10 lies outside its tune range"),
+    (('Parameter("K_d", "V.s/rad", "gain", 1.0))',
+      'Parameter("K_d", "V.s/rad", "gain", 1.0),\n                  Parameter("mode", "", "a mode", '
+      '"a", "choice", choices=("a", "b"), tune=("a", "c")))'),
+     r"parameter 'mode': tune of a choice must be two or more distinct values of its choices"),
+    (('Parameter("K_d", "V.s/rad", "gain", 1.0))',
+      'Parameter("K_d", "V.s/rad", "gain", 1.0),\n                  Parameter("mode", "", "a mode", '
+      '"a", "choice", choices=("a", "b", "c"), tune=("b", "c")))'),
+     r"parameter 'mode': default 'a' is not among its tune values"),
     (("import casadi as ca", "import casadi as ca\nraise RuntimeError('no licence')"),
      r"importing the law file raised RuntimeError: no licence"),
     (('    states = (State', '    reported_estimates = (("K", "V"),)\n    states = (State'),
