@@ -47,12 +47,17 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = {"adaptive": None, "pd_strain": ROOT / "examples" / "controllers" / "pd_strain.toml",
            "lqg": ROOT / "examples" / "controllers" / "lqg.toml",
            "pid_notch": ROOT / "examples" / "controllers" / "pid_notch.toml"}
+#: Starts for the neighbours only: the committed tuned sets (feasible starts on the trade-off the
+#: earlier built-in spec optimised).
+TUNED = {"tuned_gains": ROOT / "examples" / "tuned_gains.toml",
+         "tuned_pd_strain": ROOT / "examples" / "tuned_pd_strain.toml",
+         "tuned_lqg": ROOT / "examples" / "tuned_lqg.toml"}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--laws", default=",".join(CONFIGS), help="comma-separated, of "
-                    + ", ".join(CONFIGS))
+                    + ", ".join(CONFIGS) + " (and for --probe only " + ", ".join(TUNED) + ")")
     ap.add_argument("--probe", action="store_true", help="measure the start's neighbours")
     ap.add_argument("--tune", action="store_true", help="run the default tune")
     ap.add_argument("--step", type=float, default=0.05, help="neighbour step (normalised)")
@@ -63,9 +68,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="record what an earlier --out DIR kept, without running")
     args = ap.parse_args(argv)
     laws = args.laws.split(",")
-    unknown = sorted(set(laws) - set(CONFIGS))
+    unknown = sorted(set(laws) - set(CONFIGS) - set(TUNED))
     if unknown:
-        ap.error(f"--laws: unknown {', '.join(unknown)} (the laws are {', '.join(CONFIGS)})")
+        ap.error(f"--laws: unknown {', '.join(unknown)} (the laws are {', '.join(CONFIGS)}; "
+                 f"for --probe also {', '.join(TUNED)})")
+    if args.tune and set(laws) & set(TUNED):
+        ap.error("--tune: the tuned sets are starts for --probe only")
     root = args.records_of or args.out
     if root is None:
         ap.error("--out DIR (or --records-of DIR) is needed: the runs are kept there")
@@ -77,20 +85,21 @@ def main(argv: list[str] | None = None) -> int:
                 (root / law / "neighbours.json").write_text(json.dumps(probe, indent=1))
             if args.tune:
                 tune(law, root / law, workers=args.workers)
-    return record(root, laws)
+    return record(root, laws, kept=args.records_of is not None)
 
 
 def _params(law: str):
     from flexdesign.params import load_params, load_preset
 
-    return load_preset() if CONFIGS[law] is None else load_params(CONFIGS[law])
+    path = {**CONFIGS, **TUNED}[law]
+    return load_preset() if path is None else load_params(path)
 
 
 def _old_limits(law: str):
     """The limits of the built-in spec before issue 27 (its commit 9e95ebb)."""
     from flexdesign.analysis.tune_spec import MetricLimit
 
-    noise = MetricLimit("control_hf_rms_V", max=0.35) if law == "pd_strain" \
+    noise = MetricLimit("control_hf_rms_V", max=0.35) if law.endswith("pd_strain") \
         else MetricLimit("control_hf_rms_V", max_relative=1.0)
     return (MetricLimit("dwell_error_max_rad", max=0.01),
             MetricLimit("move_error_max_rad", max_relative=1.0), noise)
@@ -172,14 +181,19 @@ def _fmt(value) -> str:
     return "-" if value is None else f"{value:.4g}"
 
 
-def record(root: Path, laws: list[str]) -> int:
+def record(root: Path, laws: list[str], *, kept: bool = False) -> int:
     rec = Record("tune_laws", __doc__)
+    if kept:
+        rec.line(f"the runs an earlier `--out {root}` run of this script kept (--tune, --probe), "
+                 "recorded without running them again (their wall times are theirs)")
     rec.line("the machine may be shared (its load average before and after is recorded); the "
              "objectives and verdicts do not depend on the load")
     rec.table(["law", "variables", "start feasible", "start objective", "tuned objective",
                "improvement", "check of tuned.toml", "gain sets", "wall s"], title="default tune")
     for law in laws:
         report_path = root / law / "tune" / "tune_report.json"
+        if law in TUNED:
+            continue
         if not report_path.exists():
             rec.row([law, "-", "not run", "-", "-", "-", "-", "-", "-"])
             continue
