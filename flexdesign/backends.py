@@ -1,7 +1,7 @@
 """Backends of the batch engine: where its tasks run -- serially, on local processes or on Dask.
 
 A backend evaluates tasks (picklable callables' arguments, e.g. a chunk of runs of
-:func:`flexdesign.batch.run_chunk`) and yields ``(position, result)`` as they finish.
+``flexdesign.batch.run_chunk``) and yields ``(position, result)`` as they finish.
 :meth:`SerialBackend.map` also takes ``more``: a callback that, given a finished task's position
 and result, returns further ``(task, key)`` pairs, submitted at once (positions continue after the
 tasks given), so that a study can start the work a result calls for while the rest still runs
