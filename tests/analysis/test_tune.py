@@ -124,11 +124,11 @@ class _Interrupt(SerialBackend):
     def __init__(self, n: int) -> None:
         self.n = n
 
-    def map(self, fn, tasks, keys):
+    def map(self, fn, tasks, keys, more=None):
         self.n -= 1
         if self.n == 0:
             raise KeyboardInterrupt
-        yield from super().map(fn, tasks, keys)
+        yield from super().map(fn, tasks, keys, more)
 
 
 def _comparable(result):

@@ -40,9 +40,9 @@ class _Recording(SerialBackend):
     def __init__(self) -> None:
         self.tasks: list[int] = []
 
-    def map(self, fn, tasks, keys):
+    def map(self, fn, tasks, keys, more=None):
         self.tasks += [len(t.overrides) for t in tasks]
-        yield from super().map(fn, tasks, keys)
+        yield from super().map(fn, tasks, keys, more)
 
 
 def test_a_20_run_batch_on_two_workers_is_not_one_chunk():
