@@ -27,6 +27,8 @@ from flexdesign.fmu.stress import run_instances
 from flexdesign.fmu.validate import simulate_fmu_file
 from flexdesign.trajectory import reference
 
+from .conftest import DRIVE
+
 pytestmark = pytest.mark.slow  # the quick subset is -m "not slow"
 
 ERROR = 3  # fmi3Error
@@ -144,6 +146,32 @@ def test_every_out_of_range_parameter_is_rejected(raw, system):
     # the instance is still usable afterwards
     raw.start()
     assert all(math.isfinite(v) for v in raw.get("theta", "u"))
+
+
+def test_a_drive_configs_limit_and_lag_are_kept_to_their_ranges(export, tmp_path):
+    """With the drive's limit and lag on (``DRIVE``), the binary starts at the configured limit
+    (not at a table's inf), refuses a limit or a lag outside its range (the lag's is open at 0:
+    the structure needs a lag) with a message and no change, and applies a new limit from the
+    first call on."""
+    raw = Raw(export("closed-loop", 3, "me", "continuous", DRIVE), tmp_path / "drive")
+    try:
+        assert raw.get("u_max", "tau_e") == [12.0, 1e-3]
+        for name, value in (("u_max", -1.0), ("u_max", math.nan), ("tau_e", 0.0),
+                            ("tau_e", -1e-3)):
+            raw.log.clear()
+            with pytest.raises(FMICallException) as info:
+                raw.set(name, value)
+            assert info.value.status == ERROR
+            assert raw.log and f"rejected {name} = " in raw.log[-1], raw.log
+        assert raw.get("u_max", "tau_e") == [12.0, 1e-3]   # the refused calls changed nothing
+        raw.set("u_max", 0.5)
+        raw.set("x_theta", 1.0)  # 1 rad from the reference: the law asks for far more than 0.5 V
+        raw.start()
+        u, x_u, rate = raw.get("u", "x_u_drive", "der(x_u_drive)")
+        assert abs(u) > 0.5   # the drive's lag moves toward the command clipped at the new limit
+        assert rate == pytest.approx((math.copysign(0.5, u) - x_u) / 1e-3, rel=1e-12)
+    finally:
+        raw.free()
 
 
 def test_boundary_values_are_accepted(raw, system):
