@@ -87,7 +87,7 @@ def _rows(rec: Record, report, kind: str, version: int, interface: str, timing: 
     """The rows of one variant's runs through one importer."""
     variant = [kind, f"{version}.0", interface.upper(), timing, str(problems)]
     for run in report.runs:
-        name = next(n for n in ("theta", "u_applied", "u") if n in run.deviations)
+        name = next(n for n in ("theta", "u_applied", "u_command", "u") if n in run.deviations)
         rec.row(variant + [run.label, f"{name} {run.deviations[name]:.1e}",
                            "pass" if not run.problems else "FAIL"])
     if not report.runs:

@@ -131,7 +131,7 @@ def test_me_controller_under_fmusim_cvode(fmusim_binary, export, ideal, version)
     fmu = export("controller", version, "me", overrides=IDEAL)
     report = validate_against_simulation(fmu, ideal, duration=5.0, runner=Fmusim(fmusim_binary))
     assert report.passed, report.summary()
-    assert report.runs[0].deviations["u_applied"] <= 1e-9
+    assert report.runs[0].deviations["u_command"] <= 1e-9
 
 
 def _on_grid(run, name: str, interval: float = 0.01, end: float = 0.99) -> np.ndarray:
@@ -171,7 +171,7 @@ def test_me_controller_under_fmusim_euler(fmusim_binary, export, ideal, version)
                                          runner=Fmusim(fmusim_binary, solver="euler"))
     assert report.passed, report.summary()
     assert report.runs[0].label.endswith("Euler step 10 ms")
-    assert report.runs[0].deviations["u_applied"] <= 1e-9
+    assert report.runs[0].deviations["u_command"] <= 1e-9
 
 
 # -- every variant of the compatibility table -----------------------------------------------------
