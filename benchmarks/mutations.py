@@ -118,13 +118,21 @@ MUTATIONS: tuple[Mutation, ...] = (
              "start = 0.0 if v.start is None else v.start",
              'start = 0.0 if v.start is None else v.start + (v.name == "noise_seed")',
              (T + "fmu/test_fmu_tables.py::test_c_table_agrees_with_the_model_description"
-                  "[closed-loop-2-cs-sampled]",
+                  "[closed-loop-2-cs-sampled-preset]",
               T + "fmu/test_fmu_tables.py::test_c_table_agrees_with_the_model_description"
-                  "[controller-3-me-sampled]",
+                  "[controller-3-me-sampled-preset]",
               T + "fmu/test_fmu_binary_starts.py::test_binary_reports_the_declared_start_values"
-                  "[closed-loop-3-me-sampled]",
+                  "[closed-loop-3-me-sampled-preset]",
               T + "fmu/test_fmu_binary_starts.py::test_binary_reports_the_declared_start_values"
-                  "[controller-2-cs-sampled]")),
+                  "[controller-2-cs-sampled-preset]")),
+    Mutation("fmu-c-table-u-max-inf", "FMU tables", ("fmu/generate.py",),
+             "start = 0.0 if v.start is None else v.start",
+             'start = 0.0 if v.start is None else (math.inf if v.name == "u_max" else v.start)',
+             (T + "fmu/test_fmu_tables.py::test_c_table_agrees_with_the_model_description"
+                  "[closed-loop-2-cs-sampled-drive]",
+              T + "fmu/test_fmu_binary_starts.py::test_binary_reports_the_declared_start_values"
+                  "[closed-loop-2-cs-sampled-drive]",
+              T + "fmu/test_fmu_robustness.py::test_a_drive_configs_limit_and_lag_are_kept_to_their_ranges")),
     # -- one per further rule ------------------------------------------------------------------
     Mutation("physics-viscous-friction-doubled", "physics", ("flexdesign/friction.py",),
              "return ca.vertcat(sgn, ca.exp(-((v / theta_dot_s) ** 2)) * sgn, v)",
@@ -227,9 +235,9 @@ MUTATIONS: tuple[Mutation, ...] = (
              "a[\"start\"] = _fmt(v.start)", "a[\"start\"] = _fmt(v.start * (1 + 1e-9))",
              (T + "fmu/test_fmu_export.py::test_variables_generated_from_tables",
               T + "fmu/test_fmu_tables.py::test_c_table_agrees_with_the_model_description"
-                  "[closed-loop-2-cs-sampled]",
+                  "[closed-loop-2-cs-sampled-preset]",
               T + "fmu/test_fmu_binary_starts.py::test_binary_reports_the_declared_start_values"
-                  "[closed-loop-3-me-sampled]")),
+                  "[closed-loop-3-me-sampled-preset]")),
     Mutation("fmu-c-divergence-bound-x10", "FMU C", ("fmu/c/fd_core.c",),
              "if (!isfinite(v) || fabs(v) > b->bound) {",
              "if (!isfinite(v) || fabs(v) > 10.0 * b->bound) {",
