@@ -5,21 +5,20 @@ the built-in laws each pass the converged check and lie inside their law's tunin
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import pytest
 
 from flexdesign.analysis.check import check_stability
 from flexdesign.analysis.errors import TuneSpecError
-from flexdesign.analysis.linearize import POINTS
-from flexdesign.analysis.robustness import LOOPS
 from flexdesign.analysis.tune import default_tune_spec, parse_tune_spec, violation
 from flexdesign.analysis.tune_fitness import _objective_value, _risk
 from flexdesign.cli import main
 from flexdesign.configtext import toml_text
 from flexdesign.controllers import get_law, law_for
 from flexdesign.params import load_params, load_preset
+
+from .test_tune_rules import row
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 TUNED = {"adaptive": EXAMPLES / "tuned_gains.toml", "pd_strain": EXAMPLES / "tuned_pd_strain.toml",
@@ -119,17 +118,8 @@ class Bare(Law):
 
 def _row(move, noise, dwell=0.005):
     """A run that passes the check with the given metrics (the columns violation reads)."""
-    out = {"error": "", "check_passed": True, "check_converged": True, "diverged": False,
-           "diverged_time_s": math.nan, "diverged_signal": "", "dwell_error_max_rad": dwell,
-           "dwell_error_final_rad": dwell / 2, "move_error_max_rad": move,
-           "control_hf_rms_V": noise, "control_rms_V": 3.0, "u_peak_V": 10.0}
-    for point in POINTS:
-        for loop in LOOPS:
-            p = f"{point}_{loop}"
-            out |= {f"{p}_stable": True, f"{p}_pm_deg": 45.0, f"{p}_gm_db": 10.0,
-                    f"{p}_dm_s": 0.01, f"{p}_least_damping": 0.05,
-                    f"{p}_max_abs_z": 0.99 if loop == "sampled" else math.nan}
-    return out
+    return row(dwell_error_max_rad=dwell, dwell_error_final_rad=dwell / 2,
+               move_error_max_rad=move, control_hf_rms_V=noise)
 
 
 @pytest.mark.parametrize("name", sorted(CONFIGS))
