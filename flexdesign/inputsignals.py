@@ -48,7 +48,8 @@ from .params import TrajectoryParams
 from .timeseries import read_table
 
 __all__ = ["REFERENCE_COLUMNS", "VOLTAGE_COLUMNS", "FileReference", "VoltageSignal",
-           "reference_from_samples", "read_reference", "file_reference", "read_voltage"]
+           "reference_from_samples", "read_reference", "file_reference", "read_voltage",
+           "row_at_sample"]
 
 #: Columns of a reference file: (name, unit); the first two are required.
 REFERENCE_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -75,6 +76,27 @@ def _gather(index: ca.SX, table: np.ndarray, name: str) -> ca.SX:
         return ca.SX(ca.DM(np.asarray(table[0], dtype=float)))
     f = ca.interpolant(name, "linear", [rows], np.asarray(table, dtype=float).ravel(order="C"))
     return f(index)
+
+
+def row_at_sample(t_k: ca.SX, rows: np.ndarray, period: float) -> ca.SX:
+    """Row k of ``rows`` (one row per sample) at the sample time t_k = k ``period``, as a CasADi
+    expression: k = round(t_k / period), clamped to the table (a time past its last row reads
+    the last row).  The rows are constants of the expression (a linear interpolant over the row
+    numbers, exact at the integers): what an FMU carries as a table in its generated C.
+
+    Raises
+    ------
+    ParameterError
+        ``rows`` is not a non-empty 2-D table of finite numbers, or ``period`` is not > 0.
+    """
+    rows = np.asarray(rows, dtype=float)
+    if rows.ndim != 2 or rows.shape[0] < 1 or not np.all(np.isfinite(rows)):
+        raise ParameterError(f"rows: a non-empty 2-D table of finite numbers, got shape "
+                             f"{rows.shape}")
+    if not period > 0:
+        raise ParameterError(f"period: must be > 0, got {period!r}")
+    k = ca.fmin(ca.fmax(ca.floor(t_k / period + 0.5), 0), rows.shape[0] - 1)
+    return _gather(k, rows, "reference_samples")
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +50,8 @@ from flexdesign.fmu.model import (
 )
 from flexdesign.fmu.platforms import resolve as resolve_platforms
 from flexdesign.fmu.reference import Reference, excitation, sampled_reference, system_reference, thin
+from flexdesign.fmu.reftable import embedded_reference, reference_phrase
+from flexdesign.inputsignals import file_reference
 from flexdesign.progress import step
 from flexdesign.system import SymbolicSystem
 
@@ -144,32 +146,38 @@ def kind_model(kind: str, params: Any, *, timing: str = FMU_TIMING) -> tuple[Fmu
         model = with_nominals(builder(loop), loop_state_peaks(loop))
         model.metadata["timing"] = timing
         return model, loop
+    period = params.sensors.period
+    metadata: dict[str, Any] = {"kind": kind, "timing": "continuous"}
+    embedded = None
+    if kind == "closed-loop" and params.trajectory.kind == "file":  # its expressions of time
+        embedded = embedded_reference(file_reference(params.trajectory, period=period),
+                                      timing="continuous")
+        metadata["reference"] = embedded.metadata()
     system = (closedloop.closed_loop_system(params) if kind == "closed-loop"
               else closedloop.controller_system(params))
-    period = params.sensors.period
     loop_substeps = closedloop.default_substeps(params, closedloop.build_plant(params))
     model = continuous_system(system, step=period, substep=period / loop_substeps,
-                              metadata={"kind": kind, "timing": "continuous"},
+                              metadata=metadata,
                               plant=closedloop.build_plant(params) if kind == "closed-loop"
                               else None, keep=law_numbers(closedloop.law_for(params)))
+    model = replace(model, description=f"{model.description}; " + reference_phrase(
+        kind, "continuous", embedded, from_file=params.trajectory.kind == "file"))
     return with_nominals(model, loop_state_peaks(closedloop.sampled_loop(params))), system
 
 
 def _check_paper_inputs(kind: str, params: Any) -> None:
-    """The closed-loop and controller FMUs compute the paper's reference (50)-(51) from time
-    inside; a file's reference or an open-loop voltage signal is not an input of theirs yet
-    (the plant FMU takes the voltage ``u`` as its input: it drives an open loop as it is)."""
+    """The closed-loop and controller FMUs drive their law with the paper's reference (50)-(51)
+    computed from time, or with a file's reference they carry as a table
+    (:mod:`flexdesign.fmu.reftable`; the continuous controller takes the reference as its
+    inputs); an open-loop voltage signal is not carried: the plant FMU takes the voltage ``u``
+    as its input, so it drives an open loop as it is."""
     from flexdesign.controllers import law_for
 
-    if params.trajectory.kind != "paper":
-        raise FmuInputError(f"trajectory.kind: the {kind} FMU computes the paper's reference "
-                            f"(50)-(51) inside; a reference from a file is not an FMU input yet "
-                            f"(export with trajectory.kind = \"paper\"), got "
-                            f"{params.trajectory.kind!r}")
     if law_for(params).voltage_input:
         raise FmuInputError(f"controller.law: {law_for(params).name!r} is driven by a voltage "
                             f"signal; there is no {kind} FMU of it: export the plant FMU "
-                            "(--kind plant), whose input u is the voltage")
+                            "(--kind plant), whose input u is the voltage, and feed it the "
+                            "voltage file from the importer or a co-simulation master")
 
 
 def _csv(reference: Reference, names: list[str], with_inputs: bool) -> str:

@@ -38,6 +38,7 @@ import casadi as ca
 import numpy as np
 
 from flexdesign.fmu.errors import FmuInputError
+from flexdesign.fmu.reftable import embedded_reference, reference_phrase, sample_expression
 from flexdesign.system import SymbolicSystem, Variable
 
 __all__ = [
@@ -337,10 +338,22 @@ def _defined(expr: ca.SX, table: tuple[Variable, ...]) -> list[int]:
 
 
 def _loop_metadata(loop, kind: str) -> dict[str, Any]:
-    return {"kind": kind, "timing": "sampled", "controller": loop.law.name,
-            "modes": loop.plant.n_modes, "ideal": loop.ideal, "substeps": loop.substeps,
-            "period": loop.period, "computation_delay": loop.n_delay,
-            "velocity_estimator": loop.estimator, "structure_key": list(loop.key)}
+    out = {"kind": kind, "timing": "sampled", "controller": loop.law.name,
+           "modes": loop.plant.n_modes, "ideal": loop.ideal, "substeps": loop.substeps,
+           "period": loop.period, "computation_delay": loop.n_delay,
+           "velocity_estimator": loop.estimator, "structure_key": list(loop.key)}
+    if loop.reference is not None and kind in ("closed-loop", "controller"):
+        out["reference"] = embedded_reference(loop.reference, timing="sampled",
+                                              loop=loop).metadata()
+    return out
+
+
+def _reference_phrase(loop, kind: str) -> str:
+    """What a sampled model's description says of its reference (the file's table it carries,
+    or the paper's trajectory)."""
+    embedded = (embedded_reference(loop.reference, timing="sampled", loop=loop)
+                if loop.reference is not None else None)
+    return reference_phrase(kind, "sampled", embedded)
 
 
 def law_numbers(law) -> frozenset[str]:
@@ -359,10 +372,15 @@ def _digital_part(loop, m: ca.SX, z: ca.SX, p: ca.SX, t_k: ca.SX, m_sym: ca.SX, 
                   update=None, start=None, z_table=None,
                   output: Variable = U_COMMAND) -> dict[str, Any]:
     """The digital part of a model from the loop's controller sample (``update``, ``start``:
-    its simulated sensors by default, or the rig's readings; ``output``: what its voltage is)."""
+    its simulated sensors by default, or the rig's readings; ``output``: what its voltage is).
+
+    A loop whose step takes a file's reference as per-sample inputs r_k gets them from the
+    table the model carries (:func:`flexdesign.fmu.reftable.sample_expression`): the same
+    samples as the in-process run, looked up by t_k."""
     parts = loop.parts
+    extra = [sample_expression(loop, t_k)] if update is None and loop.inputs else []
     update = update or parts.update
-    z_next, command, csig = update(m_sym, z, t_k, p)
+    z_next, command, csig = update(m_sym, z, t_k, p, *extra)
     c_table = _controller_tables(loop)
     keep = _defined(csig, c_table)
     yd = ca.vertcat(*(csig[i] for i in keep), command)
@@ -392,7 +410,8 @@ def sampled_closed_loop(loop, *, identifier: str = "closed_loop") -> FmuModel:
     disc = _digital_part(loop, parts.measure(x, p), z, p, t_k, m_sym)
     return _finish(
         identifier, f"flexible arm + {loop.law.name} digital controller at "
-        f"{1 / loop.period:g} Hz (sensors, ZOH, delay {loop.n_delay}), reference trajectory",
+        f"{1 / loop.period:g} Hz (sensors, ZOH, delay {loop.n_delay}); "
+        f"{_reference_phrase(loop, 'closed-loop')}",
         x=x, u=u, h=h, p=p, t=t, states=xp_table,
         inputs=(Variable("tau_d", "V", "external disturbance torque at the hub", 0.0),),
         p_table=loop.parameters,
@@ -457,7 +476,8 @@ def sampled_controller(loop, *, identifier: str = "controller") -> FmuModel:
     disc = _digital_part(loop, u, z, p, t_k, m_sym)
     return _finish(
         identifier, f"{loop.law.name} digital controller at {1 / loop.period:g} Hz with its "
-        f"sensors (encoder, strain gauge, velocity estimates), delay {loop.n_delay}",
+        f"sensors (encoder, strain gauge, velocity estimates), delay {loop.n_delay}; "
+        f"{_reference_phrase(loop, 'controller')}",
         x=ca.SX(0, 1), u=u, h=ca.SX(0, 1), p=p, t=t, states=(), inputs=MEASURED,
         p_table=loop.parameters, yc_table=(), ode=None, yc=None, substep=None, dt=dt, disc=disc,
         period=loop.period, sub_length=loop.period, fixed_step=True,
@@ -576,7 +596,9 @@ def loop_state_peaks(loop, *, duration: float = 10.0) -> dict[str, float]:
     divergence)."""
     n = max(1, int(round(duration / loop.period)))
     acc = loop.step.mapaccum("peaks", n)
-    xs, _ = acc(loop.x0, np.arange(n) * loop.period, np.tile(loop.p0[:, None], (1, n)))
+    t = np.arange(n) * loop.period
+    rows = (loop.input_rows(t).T,) if loop.inputs else ()   # a file's reference at the samples
+    xs, _ = acc(loop.x0, t, np.tile(loop.p0[:, None], (1, n)), *rows)
     xs = np.asarray(xs)
     finite = np.where(np.isfinite(xs), np.abs(xs), 0.0)
     return {v.name: float(finite[i].max()) for i, v in enumerate(loop.states)}

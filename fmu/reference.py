@@ -9,7 +9,9 @@
 Each run returns a :class:`Reference` on the grid ``0, h, ..., duration`` as the FMU reports it
 at those communication points: a Co-Simulation controller outputs the update of sample k at the
 end of its step, i.e. at t_(k+1), so its reference is shifted by one period (zeros before the
-first sample).  Inputs are held constant (:func:`excitation`).
+first sample).  Inputs are held constant (:func:`excitation`); a reference from a file is not
+an input of the FMUs (they carry it, :mod:`flexdesign.fmu.reftable`), and the in-process runs
+take it as the sampled simulation does, its samples r_k beside t_k.
 """
 
 from __future__ import annotations
@@ -131,10 +133,25 @@ def _applied(loop, p: np.ndarray, command: np.ndarray) -> np.ndarray:
     xs = np.zeros((loop.n_plant, n))
     if loop.plant.drive_lag:
         x0 = np.asarray(loop.init(np.array([v.value for v in loop.states]), p)).ravel()
-        steps, _ = loop.step.mapaccum("states", n - 1)(x0, np.arange(n - 1) * loop.period,
-                                                        np.tile(p[:, None], (1, n - 1)))
+        t = np.arange(n - 1) * loop.period
+        steps, _ = loop.step.mapaccum("states", n - 1)(x0, t, np.tile(p[:, None], (1, n - 1)),
+                                                        *_input_rows(loop, t))
         xs = np.hstack([x0[:loop.n_plant, None], np.asarray(steps)[:loop.n_plant]])
     return np.asarray(f(xs, command[None, :], np.tile(p[:, None], (1, n)))).ravel()
+
+
+def _input_rows(loop, t: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The loop's per-sample inputs r_k at the sample times ``t`` as CasADi columns (a file's
+    reference: the in-process samples, which the FMU carries as a table), none without."""
+    return (loop.input_rows(t).T,) if loop.inputs else ()
+
+
+def _update_args(loop) -> tuple[list[ca.SX], list[ca.SX]]:
+    """Symbols of the controller update's arguments after (y, z): t_k and, with per-sample
+    inputs, r_k (``update(y, z, t_k, p, r_k)``)."""
+    t_k = ca.SX.sym("t_k")
+    r_k = [ca.SX.sym("r_k", len(loop.inputs))] if loop.inputs else []
+    return [t_k], r_k
 
 
 def _accumulate(body: ca.Function, x0: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
@@ -167,12 +184,14 @@ def _controller(loop, p: np.ndarray, n: int, y: np.ndarray,
                 model: FmuModel) -> dict[str, np.ndarray]:
     parts = loop.parts
     z = ca.SX.sym("z", len(loop.states) - loop.n_plant)
-    t_k = ca.SX.sym("t_k")
-    z_next, u_applied, csig = parts.update(y, z, t_k, p)
-    body = ca.Function("controller_sample", [z, t_k], [z_next, ca.vertcat(csig, u_applied)])
+    (t_k,), r_k = _update_args(loop)
+    z_next, u_applied, csig = parts.update(y, z, t_k, p, *r_k)
+    body = ca.Function("controller_sample", [z, ca.vertcat(t_k, *r_k)],
+                       [z_next, ca.vertcat(csig, u_applied)])
     z0 = np.asarray(parts.start(y, np.array([v.value for v in loop.states[loop.n_plant:]]),
                                 p)).ravel()
-    ys = _accumulate(body, z0, (np.arange(n) * loop.period)[None, :], n)
+    t = np.arange(n) * loop.period
+    ys = _accumulate(body, z0, np.vstack([t[None, :], *_input_rows(loop, t)]), n)
     names = list(loop.controller_signals) + [U_COMMAND.name]
     out = {name: ys[:, i] for i, name in enumerate(names)}
     return {v.name: out[v.name] for v in model.outputs}
@@ -281,15 +300,18 @@ def replay_on_states(loop, p: np.ndarray, states: np.ndarray, command: np.ndarra
                             f"{command.shape} for {loop.n_plant} plant states")
     # the controller on the sensors' readings of the FMU's states
     z = ca.SX.sym("z", len(loop.states) - loop.n_plant)
-    y, t_k = ca.SX.sym("y", parts.measure.size1_out(0)), ca.SX.sym("t_k")
-    z_next, held, csig = parts.update(y, z, t_k, p)
-    body = ca.Function("replayed_sample", [z, ca.vertcat(y, t_k)], [z_next, ca.vertcat(csig, held)])
+    y = ca.SX.sym("y", parts.measure.size1_out(0))
+    (t_k,), r_k = _update_args(loop)
+    z_next, held, csig = parts.update(y, z, t_k, p, *r_k)
+    body = ca.Function("replayed_sample", [z, ca.vertcat(y, t_k, *r_k)],
+                       [z_next, ca.vertcat(csig, held)])
     x = ca.SX.sym("x", loop.n_plant)
     read = ca.Function("read", [x], [parts.measure(x, p)]).map(n + 1)
     ys = np.asarray(read(states.T))
     z_start = np.array([v.value for v in loop.states[loop.n_plant:]])
     z0 = np.asarray(parts.start(ys[:, 0], z_start, p)).ravel()
-    rows = np.vstack([ys, np.arange(n + 1) * loop.period])
+    t = np.arange(n + 1) * loop.period
+    rows = np.vstack([ys, t, *_input_rows(loop, t)])
     out = _accumulate(body, z0, rows, n + 1)
     names = list(loop.controller_signals) + [U_COMMAND.name]
     controller = {name: out[:, i] for i, name in enumerate(names)}

@@ -647,6 +647,24 @@ def describe_fmu(path: Path) -> str:
     return f"{_variant_text(meta)}; {note[0].lower()}{note[1:].rstrip('.')}"
 
 
+def _reference_text(record: Mapping[str, Any] | None) -> str:
+    if not record:
+        return "the paper's (50)-(51)"
+    return (f"the file {record.get('file')!r} ({record.get('samples')} samples, table sha256 "
+            f"{str(record.get('sha256'))[:12]})")
+
+
+def _check_reference(fmu_path: Path, meta: Mapping[str, Any], model: Any) -> None:
+    """The FMU carries the reference the configuration drives its in-process run with (a file's
+    reference is a table inside the FMU, :mod:`flexdesign.fmu.reftable`)."""
+    theirs, ours = meta.get("reference"), model.metadata.get("reference")
+    if (theirs or {}).get("sha256") != (ours or {}).get("sha256"):
+        raise FmuInputError(f"{fmu_path}: the FMU carries the reference {_reference_text(theirs)}, "
+                            f"the configuration's is {_reference_text(ours)}: validate it with the "
+                            f"configuration and reference file it was exported from, or export it "
+                            f"again")
+
+
 def validate_against_simulation(fmu_path: Path, params: Any, *, duration: float = DURATION_S,
                                 steps: Sequence[float] = (1e-3, 1e-2),
                                 runner: Any = None) -> ComparisonReport:
@@ -708,6 +726,7 @@ def validate_against_simulation(fmu_path: Path, params: Any, *, duration: float 
                                 f"the configuration's ({'; '.join(differ)}): export it from this "
                                 f"configuration, or validate it with the one it was exported from")
     model, source = kind_model(meta["kind"], params, timing=meta["timing"])
+    _check_reference(fmu_path, meta, model)
     notes: list[str] = []
     if problems:
         return ComparisonReport(fmu_path, name, _variant_text(meta), duration, tuple(problems))

@@ -173,13 +173,17 @@ def test_the_reference_keys_and_their_rules(tmp_path):
         sampled_loop(_with_file(PRESET, tmp_path / "missing.csv"))
 
 
-def test_the_closed_loop_fmu_refuses_inputs_it_does_not_take(tmp_path):
+def test_the_closed_loop_fmu_carries_a_file_reference_and_refuses_the_open_loop(tmp_path):
+    """A file's reference is a table inside the FMU (tests/fmu/test_fmu_file_reference.py); an
+    open-loop voltage is not: the plant FMU takes it as its input."""
     from flexdesign.fmu.errors import FmuInputError
     from flexdesign.fmu.export import kind_model
 
     params = _with_file(PD, _paper_file(tmp_path, derivatives=False, duration=1.0))
-    with pytest.raises(FmuInputError, match=r"trajectory.kind: the closed-loop FMU computes"):
-        kind_model("closed-loop", params)
+    model, _ = kind_model("closed-loop", params)
+    assert "reference: the file ref.csv (the cubic spline through its 1001 samples" in \
+        model.description
+    assert [v.name for v in model.inputs] == ["tau_d"]
     with pytest.raises(FmuInputError, match=r"controller.law: 'open_loop' .*--kind plant"):
         kind_model("controller", PRESET.with_overrides({"controller": {"law": "open_loop"}}))
 
