@@ -250,8 +250,9 @@ def cosimulate_continuous(plant_fmu: Path, controller_fmu: Path, params: Any, *,
                           plant_start_values: Mapping[str, float] | None = None,
                           controller_start_values: Mapping[str, float] | None = None
                           ) -> CosimResult:
-    """Plant FMU + continuous-time controller FMU (Model Exchange) + the paper's reference
-    trajectory (51), through the RK4 master :func:`run_master`.
+    """Plant FMU + continuous-time controller FMU (Model Exchange) + the configuration's
+    reference (the paper's (50)-(51), or a file's with ``[trajectory] kind = "file"``: the
+    continuous loop's interpolation of it), through the RK4 master :func:`run_master`.
 
     Parameters
     ----------
@@ -259,7 +260,8 @@ def cosimulate_continuous(plant_fmu: Path, controller_fmu: Path, params: Any, *,
         FMI 3.0 Model Exchange FMUs exported with ``export_kind("plant", ...)`` and
         ``export_kind("controller", ..., timing="continuous")``.
     params
-        Parameter set; supplies the trajectory (:func:`flexdesign.trajectory.reference`).
+        Parameter set; supplies the reference (:func:`flexdesign.trajectory.reference`, or
+        :func:`flexdesign.inputsignals.file_reference`).
     duration : float
         Simulated time [s].
     step : float
@@ -274,10 +276,15 @@ def cosimulate_continuous(plant_fmu: Path, controller_fmu: Path, params: Any, *,
     CosimResult
         Signals include ``theta``, ``u``, ``e``, the references and ``tau_d``.
     """
+    from flexdesign.inputsignals import file_reference
     from flexdesign.trajectory import reference
 
+    traj = params.trajectory
+    signal = (file_reference(traj, period=params.sensors.period) if traj.kind == "file"
+              else lambda t: reference(traj, t))
+
     def sources(t: np.ndarray) -> dict[str, np.ndarray]:
-        theta_d, theta_d_dot, theta_d_ddot = reference(params.trajectory, t)
+        theta_d, theta_d_dot, theta_d_ddot = signal(t)
         tau_d = np.zeros_like(t) if disturbance is None else np.asarray(disturbance(t), float)
         return {"theta_d": theta_d, "theta_d_dot": theta_d_dot, "theta_d_ddot": theta_d_ddot,
                 "tau_d": tau_d}

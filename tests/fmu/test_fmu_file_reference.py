@@ -173,3 +173,23 @@ def test_the_fmus_replay_the_files_move_as_the_simulation_does(tmp_path):
                                             r"\(301 samples, table sha256 [0-9a-f]{12}\), the "
                                             r"configuration's is the file 'other.csv'"):
         validate_against_simulation(cs, other, duration=1.0)
+
+
+def test_the_master_feeds_the_continuous_controller_the_files_reference(tmp_path, monkeypatch):
+    """The continuous controller FMU takes the reference as inputs: with a file the master of
+    cosimulate_continuous feeds it the file's (the continuous loop's interpolation, held past
+    the end), not the paper's."""
+    import flexdesign.fmu.cosim as cosim
+    from flexdesign.inputsignals import file_reference
+
+    params = _with_file(PRESET, _move(tmp_path))
+    seen = {}
+    monkeypatch.setattr(cosim, "run_master", lambda *a, sources, **k: seen.update(sources=sources))
+    cosim.cosimulate_continuous(tmp_path / "p.fmu", tmp_path / "c.fmu", params, duration=1.0)
+    t = np.array([0.0, 0.55, 1.0, 2.2, 3.0, 3.7])
+    fed = seen["sources"](t)
+    expected = file_reference(params.trajectory, period=params.sensors.period)(t)
+    for name, want in zip(("theta_d", "theta_d_dot", "theta_d_ddot"), expected, strict=True):
+        np.testing.assert_array_equal(fed[name], want)
+    assert fed["theta_d"][-1] == pytest.approx(0.6, abs=1e-12) and fed["theta_d_dot"][-1] == 0.0
+    np.testing.assert_array_equal(fed["tau_d"], np.zeros(t.size))
