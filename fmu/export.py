@@ -131,6 +131,13 @@ def kind_model(kind: str, params: Any, *, timing: str = FMU_TIMING) -> tuple[Fmu
     source : SampledLoop or SymbolicSystem
         The sampled loop (sampled kinds and the plant) or the continuous-time system the model
         was built from.
+
+    Raises
+    ------
+    FmuInputError
+        An unknown kind or timing; a law driven by a voltage signal (the open loop) for the
+        closed loop or the controller (its voltage is the plant FMU's input); a reference file
+        longer than the table the FMU carries (:data:`flexdesign.fmu.reftable.MAX_TABLE_ROWS`).
     """
     from flexdesign import closedloop
 
@@ -138,7 +145,7 @@ def kind_model(kind: str, params: Any, *, timing: str = FMU_TIMING) -> tuple[Fmu
         raise FmuInputError(f"unknown FMU kind {kind!r}; choose one of {sorted(KINDS)}")
     Variant(timing=timing)
     if kind != "plant":
-        _check_paper_inputs(kind, params)
+        _check_voltage_input(kind, params)
     if timing == "sampled" or kind == "plant":
         loop = closedloop.sampled_loop(params)
         builder = {"closed-loop": sampled_closed_loop, "plant": sampled_plant,
@@ -165,7 +172,7 @@ def kind_model(kind: str, params: Any, *, timing: str = FMU_TIMING) -> tuple[Fmu
     return with_nominals(model, loop_state_peaks(closedloop.sampled_loop(params))), system
 
 
-def _check_paper_inputs(kind: str, params: Any) -> None:
+def _check_voltage_input(kind: str, params: Any) -> None:
     """The closed-loop and controller FMUs drive their law with the paper's reference (50)-(51)
     computed from time, or with a file's reference they carry as a table
     (:mod:`flexdesign.fmu.reftable`; the continuous controller takes the reference as its
