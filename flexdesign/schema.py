@@ -4,16 +4,20 @@ Every table of keys -- the sections of a parameter set (:mod:`flexdesign.params`
 law's ``[controller]`` table (:class:`flexdesign.controllers.Parameter`), the symbols of a model
 (:class:`flexdesign.system.Variable`), the batch engine's options
 (:class:`flexdesign.batch.BatchOptions`), the check's criteria (:data:`CHECK_CRITERIA`), the
-parameters of an uncertainty spec's distributions, a tuning spec's keys and the command line's
-options (:mod:`flexdesign.options`) -- states a key's admissible values by one of the
+parameters of an uncertainty spec's distributions, a tuning spec's keys, the command line's
+options (:mod:`flexdesign.options`) and the FMU package's arguments (``flexdesign.fmu.inputs``:
+kind, FMI version, interface, timing, platforms, times, steps, tolerances, the files written)
+-- states a key's admissible values by one of the
 :data:`RULES` and checks a value with :func:`check` (or :func:`check_value`; text from the
 command line: :func:`from_text`), so a broken rule reads the same wherever it is found::
 
     <where>: <rule sentence>, got <value>
 
 ``where`` is the key's path (``plant.EI``), the file and the key (``tune.toml: budget``) or the
-command line's option (``--budget``); the rule sentence is :func:`rule_text`.  An unknown key is
-answered with the closest known one (:func:`did_you_mean`).
+command line's option (``--budget``); the rule sentence is :func:`rule_text`.  An unknown key, and
+an unknown name given for a choice, is answered with the closest known one (:func:`did_you_mean`:
+``got 'closed_loop' (did you mean 'closed-loop'?)``).  A rule that ties a key to another (a
+duration that is a whole number of steps) reads the same (:func:`rule_error`).
 
 This module sits below the laws and the parameter set (``docs/architecture.md``) and imports
 nothing of flexdesign but its errors; the defaults live in :mod:`flexdesign.defaults`.
@@ -27,6 +31,7 @@ import difflib
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, fields
+from pathlib import PurePath
 from typing import Any
 
 from .errors import ParameterError
@@ -46,6 +51,7 @@ __all__ = [
     "check_value",
     "from_text",
     "shown",
+    "rule_error",
     "did_you_mean",
 ]
 
@@ -53,7 +59,7 @@ __all__ = [
 #: (0 <= v < 1), "fraction" (0 < v <= 1), "probability" (0 <= v <= 1), "positive_or_inf" (> 0,
 #: inf allowed), "choice" (one of the key's choices), "bool", "count" (integer >= 1, or >=
 #: ``FieldInfo.min_count``), "seed" (integer >= 0), "names" (a comma-separated list of names),
-#: "path" (a file's path as text; empty: none).
+#: "path" (a file's path as text; empty: none; or one ending in ``FieldInfo.suffix``).
 RULES: tuple[str, ...] = ("positive", "nonnegative", "any", "ratio", "fraction", "probability",
                           "positive_or_inf", "choice", "bool", "count", "seed", "names", "path")
 #: The rules of a real number (the others: a string, a switch, an integer, a list of names).
@@ -98,8 +104,9 @@ class FieldInfo:
         The key's unit and what it is.
     rule : str
         One of :data:`RULES`.
-    choices : tuple of str
-        The admissible values of a ``"choice"`` key.
+    choices : tuple of str or int
+        The admissible values of a ``"choice"`` key: names, or integers (``fmi_version``); a
+        value is admissible when it equals one and has its type.
     max_count : int, optional
         Largest admissible value of an integer key.
     optional : bool
@@ -113,17 +120,20 @@ class FieldInfo:
         out (``drive.tau_e = 0``: no drive lag).  Any other admissible value puts the part in,
         and where it is in (a symbol of that model, a parameter of its FMU) the key's range
         excludes ``off`` (:meth:`switched_on`, :attr:`min_exclusive_when_on`).
+    suffix : str
+        The ending a ``"path"`` key's file name must have (``".fmu"``); empty: any path, or none.
     """
 
     unit: str
     doc: str
     rule: str
-    choices: tuple[str, ...] = ()
+    choices: tuple[str | int, ...] = ()
     max_count: int | None = None
     optional: bool = False
     min_count: int | None = None
     why: str = ""
     off: float | None = None
+    suffix: str = ""
 
     def switched_on(self, value: float) -> bool:
         """True when ``value`` puts in the part of the model the key describes (any value but
@@ -197,7 +207,9 @@ def rule_text(info: FieldInfo) -> str:
 
 def _sentence(info: FieldInfo) -> str:
     if info.rule == "choice":
-        return f"must be one of {', '.join(info.choices)}"
+        return f"must be one of {', '.join(map(str, info.choices))}"
+    if info.rule == "path" and info.suffix:
+        return f"must end in {info.suffix}"
     if info.rule in INTEGER_RULES:
         high = "" if info.max_count is None else f" and <= {info.max_count}"
         return f"must be an integer >= {info._low_count()}{high}"
@@ -215,14 +227,16 @@ def _broken(info: FieldInfo, value: Any) -> str | None:
     """The sentence ``value`` breaks (None: it is admissible)."""
     rule = info.rule
     if rule == "choice":
-        return None if isinstance(value, str) and value in info.choices else rule_text(info)
+        ok = any(type(value) is type(c) and value == c for c in info.choices)
+        return None if ok else rule_text(info)
     if rule == "bool":
         return None if isinstance(value, bool) else rule_text(info)
     if rule == "names":
         ok = isinstance(value, str) and all(n.strip() for n in value.split(","))
         return None if ok else rule_text(info)
     if rule == "path":
-        return None if isinstance(value, str) else rule_text(info)
+        ok = isinstance(value, str) and (not info.suffix or PurePath(value).suffix == info.suffix)
+        return None if ok else rule_text(info)
     if rule in INTEGER_RULES:
         ok = (not isinstance(value, bool) and isinstance(value, int) and value >= info._low_count()
               and (info.max_count is None or value <= info.max_count))
@@ -256,16 +270,33 @@ def check(where: str, info: FieldInfo, value: Any, *,
     Raises
     ------
     ParameterError
-        ``<where>: <rule sentence>, got <value>``.
+        ``<where>: <rule sentence>, got <value>`` (an unknown choice: and the closest one,
+        :func:`did_you_mean`).
     """
     sentence = _broken(info, value)
     if sentence is not None:
-        raise error(f"{where}: {sentence}, got {shown(value)}")
+        got = repr(value) if info.rule == "choice" else shown(value)  # a choice: 2.0 is not 2
+        raise rule_error(where, f"{sentence}, got {got}{_closest(info, value)}", error=error)
     if info.rule in NUMERIC_RULES:
         return float(value)
     if info.rule == "names":
         return [n.strip() for n in value.split(",")]
     return value
+
+
+def rule_error(where: str, sentence: str, value: Any = None, *,
+               error: type[ParameterError] = ParameterError) -> ParameterError:
+    """The error of a rule broken at ``where``: ``<where>: <sentence>, got <value>`` (``value``
+    None: ``sentence`` says it).  For a rule that ties a key to another (``duration: must be a
+    multiple of step 0.001, got 0.0015``); a key's own rule is :func:`check`'s."""
+    return error(f"{where}: {sentence}" + ("" if value is None else f", got {shown(value)}"))
+
+
+def _closest(info: FieldInfo, value: Any) -> str:
+    """The did-you-mean hint of a text given for a choice of names (``""`` for any other)."""
+    if info.rule != "choice" or not isinstance(value, str):
+        return ""
+    return did_you_mean(value, [c for c in info.choices if isinstance(c, str)])
 
 
 def check_value(section: str, name: str, info: FieldInfo, value: Any, *,
@@ -288,9 +319,11 @@ def from_text(info: FieldInfo, text: str) -> Any:
                       else float(text) if info.rule in NUMERIC_RULES else text)
     except ValueError:
         raise ParameterError(f"{rule_text(info)}, got {text}") from None
+    if info.rule == "choice":  # an integer choice (``--fmi-version 3``) by its text
+        value = next((c for c in info.choices if str(c) == text), text)
     sentence = _broken(info, value)
     if sentence is not None:
-        raise ParameterError(f"{sentence}, got {text}")
+        raise ParameterError(f"{sentence}, got {text}{_closest(info, value)}")
     return check("", info, value)
 
 
