@@ -19,6 +19,7 @@ from collections.abc import Callable, Mapping
 
 from . import defaults as D
 from .errors import ParameterError
+from .fmu.inputs import INPUTS as FMU_INPUTS
 from .schema import CHECK_CRITERIA, DURATION, EXCITATION_MODE, MAX_MODES, FieldInfo, from_text
 
 __all__ = ["OPTIONS", "RULES_OF", "CHECK", "STUDY", "OUT_OPTIONAL", "Parser", "add_option", "out_default",
@@ -51,7 +52,7 @@ def _typed(info: FieldInfo) -> Callable[[str], object]:
 
 #: The rules of the options that take a value (dest -> FieldInfo): :func:`add_option` gives each
 #: the type ``_typed`` of its entry; the check's criteria are
-#: :data:`flexdesign.schema.CHECK_CRITERIA`.
+#: :data:`flexdesign.schema.CHECK_CRITERIA`, the FMU options' ``flexdesign.fmu.inputs.INPUTS``.
 RULES_OF: dict[str, FieldInfo] = {
     "duration": DURATION,
     "modes": FieldInfo("", "number of assumed modes", "count", max_count=MAX_MODES),
@@ -74,6 +75,8 @@ RULES_OF: dict[str, FieldInfo] = {
     "amplitude": FieldInfo("V or rad", "peak of the multisine", "positive"),
     "angle_range": FieldInfo("rad", "hub-angle range LOW,HIGH", "names"),
     "keys": FieldInfo("", "keys to estimate", "names"),
+    # the FMU package's choices (flexdesign.fmu.inputs.INPUTS)
+    **{name: FMU_INPUTS[name] for name in ("kind", "fmi_version", "interface", "timing", "real")},
 }
 
 
@@ -149,16 +152,17 @@ OPTIONS: dict[str, dict] = {
     "scheduler": _o(None, "ADDR", "a Dask scheduler tcp://host:port (its workers import flexdesign)"),
     "resume": _o(None, "DIR", "continue the interrupted {command} study in DIR, keeping what it "
                  "finished (inputs from DIR/study.json)"),
-    "kind": _o(None, ("closed-loop", "plant", "controller"), "the closed loop, the plant alone (input "
+    "kind": _o(None, FMU_INPUTS["kind"].choices, "the closed loop, the plant alone (input "
                "u) or the controller alone (inputs: true signals)", required=True),
-    "fmi_version": _o(int, (2, 3), {"export-ssp": "FMI version of the plant and controller FMUs "
-                                                  f"(default {D.FMI_VERSION})",
-                                    "*": f"FMI version (default {D.FMI_VERSION})"}),
-    "interface": _o(None, ("cs", "me"), f"Co-Simulation or Model Exchange (default {D.FMU_INTERFACE})"),
-    "timing": _o(None, ("sampled", "continuous"), "closed loop and controller: the 1 kHz digital "
+    "fmi_version": _o(None, FMU_INPUTS["fmi_version"].choices, {
+        "export-ssp": f"FMI version of the plant and controller FMUs (default {D.FMI_VERSION})",
+        "*": f"FMI version (default {D.FMI_VERSION})"}),
+    "interface": _o(None, FMU_INPUTS["interface"].choices,
+                    f"Co-Simulation or Model Exchange (default {D.FMU_INTERFACE})"),
+    "timing": _o(None, FMU_INPUTS["timing"].choices, "closed loop and controller: the 1 kHz digital "
                  f"controller or the continuous one (default {D.FMU_TIMING})"),
     "file": _o(None, "FILE", "the FMU (exported by flexdesign export-fmu)", flag="file"),
-    "real": _o(None, ("double", "float"), "precision the library computes in: double (the "
+    "real": _o(None, FMU_INPUTS["real"].choices, "precision the library computes in: double (the "
                "toolkit's numbers bit for bit) or float (a single-precision FPU: the deviation is "
                "measured, in the open loop and in closed loop with the plant FMU, into "
                "precision.json; exit 1 when a figure of the run moves by more than 1 %%) "

@@ -4,6 +4,9 @@ controller) or continuous timing; validation with FMPy, co-simulation, SSP expor
 
 Modules
 -------
+inputs
+    The package's arguments in the vocabulary of :mod:`flexdesign.schema` (kind, version,
+    interface, timing, platforms, times, steps, tolerances) and their check.
 model
     :class:`~flexdesign.fmu.model.FmuModel`: what an FMU contains (the generated Functions and the tables).
 generate

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import math
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -41,13 +40,14 @@ import numpy as np
 
 from flexdesign.fmu.archive import safe_extract
 from flexdesign.fmu.errors import FmuInputError, FmuSimulationError
+from flexdesign.fmu.inputs import ORDERS, check_input, whole_steps
 from flexdesign.fmu.instance import CoSimulationInstance, ModelExchangeInstance
+from flexdesign.schema import did_you_mean
 
 __all__ = ["ORDERS", "PLANT_CONTROLLER", "Connection", "CosimResult", "cosimulate",
            "cosimulate_continuous", "run_cs_master", "run_master"]
 
-#: Orders in which :func:`run_cs_master` steps the components.
-ORDERS = ("gauss-seidel", "jacobi")
+# ORDERS (in which run_cs_master steps the components): flexdesign.fmu.inputs's, re-exported.
 
 
 @dataclass(frozen=True)
@@ -149,11 +149,7 @@ def run_master(plant_fmu: Path, controller_fmu: Path, *, sources: Sources, durat
         When an FMI call fails (``.messages`` holds the FMUs' logs).
     """
 
-    if not (math.isfinite(step) and step > 0 and math.isfinite(duration) and duration > 0):
-        raise FmuInputError("step and duration must be finite and > 0")
-    n = int(round(duration / step))
-    if abs(n * step - duration) > 1e-9 * max(1.0, duration):
-        raise FmuInputError(f"duration {duration} is not a multiple of step {step}")
+    n = whole_steps(duration, step)
     log: list[str] = []
     with tempfile.TemporaryDirectory(prefix="flexdesign_cosim_") as tmp:
         plant_dir = safe_extract(Path(plant_fmu), Path(tmp) / "plant")
@@ -324,20 +320,16 @@ def run_cs_master(components: Mapping[str, Path], connections: Sequence[Connecti
         When an FMI call fails (``.messages`` holds the FMUs' logs).
     """
 
-    if order not in ORDERS:
-        raise FmuInputError(f"order: {order!r} is not one of {', '.join(ORDERS)}")
-    if not (math.isfinite(step) and step > 0 and math.isfinite(duration) and duration > 0):
-        raise FmuInputError("step and duration must be finite and > 0")
-    n = int(round(duration / step))
-    if abs(n * step - duration) > 1e-9 * max(1.0, duration):
-        raise FmuInputError(f"duration {duration} is not a multiple of step {step}")
+    check_input("order", order)
+    n = whole_steps(duration, step)
     sequence = list(sequence or components)
     if sorted(sequence) != sorted(components):
         raise FmuInputError(f"sequence {sequence} must name each of {sorted(components)} once")
     for c in connections:
         for name in (c.source, c.target):
             if name not in components:
-                raise FmuInputError(f"connection {c}: no component {name!r}")
+                raise FmuInputError(f"connection {c}: no component {name!r}"
+                                    f"{did_you_mean(name, components)}")
     log: list[str] = []
     with tempfile.TemporaryDirectory(prefix="flexdesign_cosim_") as tmp:
         with _instances(log) as opened:
@@ -359,9 +351,11 @@ def _step_all(instances: Mapping[str, CoSimulationInstance], sequence: Sequence[
     in_names: dict[str, list[str]] = {name: [] for name in instances}
     for c in connections:
         if c.output not in outs[c.source]:
-            raise FmuInputError(f"connection {c}: {c.source} has no output {c.output!r}")
+            raise FmuInputError(f"connection {c}: {c.source} has no output {c.output!r}"
+                                f"{did_you_mean(c.output, outs[c.source])}")
         if c.input not in instances[c.target].inputs:
-            raise FmuInputError(f"connection {c}: {c.target} has no input {c.input!r}")
+            raise FmuInputError(f"connection {c}: {c.target} has no input {c.input!r}"
+                                f"{did_you_mean(c.input, instances[c.target].inputs)}")
         wiring[c.target].append((c.source, outs[c.source].index(c.output)))
         in_names[c.target].append(c.input)
     in_vr = {name: instances[name].references(in_names[name]) for name in instances}

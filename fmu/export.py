@@ -25,7 +25,6 @@ command line reports; quiet from Python.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,6 +36,7 @@ from flexdesign.files import write_atomic
 from flexdesign.fmu import generate
 from flexdesign.fmu.build import binary_member, compile_binary, pack_fmu, static_sources
 from flexdesign.fmu.errors import FmuInputError, ReferenceDiverged
+from flexdesign.fmu.inputs import FMI_VERSIONS, INTERFACES, KINDS, TIMINGS, check_input
 from flexdesign.fmu.model import (
     TIME_NAME,
     FmuModel,
@@ -51,6 +51,7 @@ from flexdesign.fmu.model import (
 from flexdesign.fmu.platforms import resolve as resolve_platforms
 from flexdesign.fmu.reference import Reference, excitation, sampled_reference, system_reference, thin
 from flexdesign.progress import step
+from flexdesign.schema import rule_error
 from flexdesign.system import SymbolicSystem
 
 __all__ = [
@@ -73,14 +74,7 @@ __all__ = [
     "kind_model",
 ]
 
-#: FMU kinds of the project (``flexdesign export-fmu --kind``).
-KINDS: tuple[str, ...] = ("closed-loop", "plant", "controller")
-#: FMI versions (``--fmi-version``).
-FMI_VERSIONS: tuple[int, ...] = (2, 3)
-#: Interfaces: Co-Simulation, Model Exchange (``--interface``).
-INTERFACES: tuple[str, ...] = ("cs", "me")
-#: Timings: the sampled digital controller, or continuous (``--timing``).
-TIMINGS: tuple[str, ...] = ("sampled", "continuous")
+# KINDS, FMI_VERSIONS, INTERFACES, TIMINGS: the choices of flexdesign.fmu.inputs, re-exported.
 #: Archive member holding the shipped in-process reference output.
 REFERENCE_MEMBER = "extra/org.flexdesign.reference/reference.csv"
 #: Archive member describing the variant (what :mod:`flexdesign.fmu.validate` rebuilds in process).
@@ -101,7 +95,8 @@ class Variant:
     Raises
     ------
     FmuInputError
-        For a value outside :data:`FMI_VERSIONS`, :data:`INTERFACES`, :data:`TIMINGS`.
+        For a value outside :data:`FMI_VERSIONS`, :data:`INTERFACES`, :data:`TIMINGS` (the
+        rules of :data:`flexdesign.fmu.inputs.INPUTS`).
     """
 
     fmi_version: int = FMI_VERSION
@@ -109,11 +104,8 @@ class Variant:
     timing: str = FMU_TIMING
 
     def __post_init__(self) -> None:
-        for name, allowed in (("fmi_version", FMI_VERSIONS), ("interface", INTERFACES),
-                              ("timing", TIMINGS)):
-            if getattr(self, name) not in allowed:
-                raise FmuInputError(f"{name}: {getattr(self, name)!r} is not one of "
-                                    f"{', '.join(map(str, allowed))}")
+        for name in ("fmi_version", "interface", "timing"):
+            check_input(name, getattr(self, name))
 
     def __str__(self) -> str:
         name = "Co-Simulation" if self.interface == "cs" else "Model Exchange"
@@ -132,8 +124,7 @@ def kind_model(kind: str, params: Any, *, timing: str = FMU_TIMING) -> tuple[Fmu
     """
     from flexdesign import closedloop
 
-    if kind not in KINDS:
-        raise FmuInputError(f"unknown FMU kind {kind!r}; choose one of {sorted(KINDS)}")
+    check_input("kind", kind)
     Variant(timing=timing)
     if kind != "plant":
         _check_paper_inputs(kind, params)
@@ -222,12 +213,9 @@ def export_model(model: FmuModel, path: Path, *, variant: Variant, stop_time: fl
     FmuValidationError
         The packed FMU has model-description problems (``.problems``); nothing is written.
     """
-    path = Path(path).resolve()
-    if path.suffix != ".fmu":
-        raise FmuInputError(f"FMU path {str(path)!r} must end in .fmu")
+    path = Path(check_input("path", str(Path(path).resolve())))
     generate.check_identifier(model.identifier)
-    if not (math.isfinite(stop_time) and stop_time > 0):
-        raise FmuInputError(f"stop_time: {stop_time!r} must be finite and > 0")
+    check_input("stop_time", stop_time)
     layer = generate.layer_source(variant.fmi_version)
     targets = resolve_platforms(platforms)
     with step("generating C and the model description"):
@@ -364,6 +352,9 @@ def export_kind(kind: str, params: Any, out: Path, *, fmi_version: int = FMI_VER
         written.
     """
     variant = Variant(fmi_version, interface, timing)
+    check_input("kind", kind)
+    check_input("path", str(out), where="out")  # before the reference run, as export_model does
+    check_input("reference_duration", reference_duration)
     resolve_platforms(platforms)  # refuse a missing toolchain before the reference run
     with step(f"exporting the {kind} FMU", str(variant) if kind != "plant"   # no timing
               else str(variant).rsplit(", ", 1)[0]):
@@ -451,9 +442,10 @@ def export_fmu(system: SymbolicSystem, path: Path, *, model_name: str | None = N
     model = continuous_system(system, identifier=identifier, step=step)
     reference = None
     if reference_duration is not None:
-        if not (math.isfinite(reference_duration) and reference_duration >= REFERENCE_INTERVAL):
-            raise FmuInputError(f"reference_duration: {reference_duration!r} must be finite and "
-                                f">= {REFERENCE_INTERVAL}")
+        if check_input("reference_duration", reference_duration) < REFERENCE_INTERVAL:
+            raise rule_error("reference_duration", f"must be >= the shipped reference's output "
+                             f"interval {REFERENCE_INTERVAL:g} s", reference_duration,
+                             error=FmuInputError)
         reference = system_reference(system, duration=reference_duration,
                                      interval=REFERENCE_INTERVAL, inputs=reference_inputs)
     return export_model(model, Path(path), variant=variant,

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
-import math
 import os
 import subprocess
 import tempfile
@@ -36,12 +35,13 @@ from pathlib import Path
 import numpy as np
 
 from flexdesign.fmu.build import tool_cache
-from flexdesign.fmu.errors import FmuInputError, FmuSimulationError, FmusimUnavailable
+from flexdesign.fmu.errors import FmuSimulationError, FmusimUnavailable
+from flexdesign.fmu.inputs import FMUSIM_SOLVERS as SOLVERS
+from flexdesign.fmu.inputs import check_input
 
 __all__ = ["SOLVERS", "SOURCE_ENV", "Fmusim", "build", "locate"]
 
-#: ``--solver`` values of fmusim's Model Exchange loop.
-SOLVERS: tuple[str, ...] = ("cvode", "euler")
+# SOLVERS (Model Exchange solvers of fmusim): flexdesign.fmu.inputs.FMUSIM_SOLVERS, re-exported.
 #: Environment variable naming fmusim's source folder when it is not beside the checkout (a
 #: worktree elsewhere); CI finds it beside the checkout.
 SOURCE_ENV = "FLEXDESIGN_FMUSIM_SOURCE"
@@ -116,10 +116,8 @@ class Fmusim:
     """
 
     def __init__(self, binary: Path, *, solver: str = "cvode", tolerance: float = 1e-8) -> None:
-        if solver not in SOLVERS:
-            raise FmuInputError(f"solver: {solver!r} is not one of {', '.join(SOLVERS)}")
-        if not (math.isfinite(tolerance) and tolerance > 0):
-            raise FmuInputError(f"tolerance: {tolerance!r} must be finite and > 0")
+        check_input("fmusim.solver", solver, where="solver")
+        check_input("fmusim.tolerance", tolerance, where="tolerance")
         self.binary = Path(binary)
         self.solver = solver
         self.tolerance = tolerance
@@ -152,11 +150,9 @@ class Fmusim:
         """
         from flexdesign.fmu.validate import FmuSimulation
 
-        if interface not in ("cs", "me"):
-            raise FmuInputError(f"interface: {interface!r} is not one of 'cs', 'me'")
+        check_input("interface", interface)
         for name, value in (("duration", duration), ("output_interval", output_interval)):
-            if not (math.isfinite(value) and value > 0):
-                raise FmuInputError(f"{name}: {value!r} must be finite and > 0")
+            check_input(name, value)
         with tempfile.TemporaryDirectory(prefix="flexdesign_fmusim_") as tmp:
             csv = Path(tmp) / "out.csv"
             log = Path(tmp) / "fmu.log"

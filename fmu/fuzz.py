@@ -29,6 +29,7 @@ from flexdesign import compile as _compile
 from flexdesign.fmu.archive import read_member, safe_extract
 from flexdesign.fmu.build import fmi_include_dir
 from flexdesign.fmu.errors import FmuExportError, FmuInputError
+from flexdesign.fmu.inputs import check_input
 
 __all__ = ["SANITIZER_FLAGS", "FuzzReport", "fuzz_fmu", "harness", "sanitized_binary"]
 
@@ -125,8 +126,7 @@ def sanitized_binary(fmu: Path) -> Path:
 
 def harness(fmi_version: int) -> Path:
     """The harness for FMI 2 or 3, built with :data:`SANITIZER_FLAGS` (cached)."""
-    if fmi_version not in (2, 3):
-        raise FmuInputError(f"fmi_version: {fmi_version!r} is not one of 2, 3")
+    check_input("fmi_version", fmi_version)
 
     def build(_: Path, out: Path) -> None:
         _run([_compiler(), *SANITIZER_FLAGS, f"-DFMI_VERSION={fmi_version}",
@@ -175,8 +175,7 @@ def fuzz_fmu(fmu: Path, *, calls: int = 5000, seed: int = 1, timeout: float = 18
     -------
     FuzzReport
     """
-    if not (isinstance(calls, int) and calls > 0):
-        raise FmuInputError(f"calls: {calls!r} must be a positive integer")
+    check_input("calls", calls)
     version, token, nvars, nx, nz, period, interface = _description(fmu)
     library = sanitized_binary(fmu)
     env = dict(os.environ, ASAN_OPTIONS="detect_leaks=1:halt_on_error=1:abort_on_error=0",

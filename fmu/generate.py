@@ -28,7 +28,9 @@ from pathlib import Path
 import casadi as ca
 
 from flexdesign.fmu.errors import FmuInputError
+from flexdesign.fmu.inputs import check_input
 from flexdesign.fmu.model import FUNCTION_NAMES, TIME_NAME, FmuModel
+from flexdesign.schema import rule_error
 
 __all__ = [
     "FmiVariable",
@@ -356,8 +358,7 @@ def model_header(model: FmuModel, token: str) -> str:
 
 def layer_source(fmi_version: int) -> str:
     """File name of the C layer of an FMI version."""
-    if fmi_version not in _LAYERS:
-        raise FmuInputError(f"fmi_version: {fmi_version!r} is not one of 2, 3")
+    check_input("fmi_version", fmi_version)
     return _LAYERS[fmi_version]
 
 
@@ -471,8 +472,7 @@ def model_description(model: FmuModel, *, fmi_version: int, interface: str, toke
     description : str, optional
         ``description`` attribute (default ``model.description``).
     """
-    if interface not in ("cs", "me"):
-        raise FmuInputError(f"interface: {interface!r} is not one of 'cs', 'me'")
+    check_input("interface", interface)
     layer_source(fmi_version)
     table = variables(model)
     fmi2 = fmi_version == 2
@@ -610,4 +610,5 @@ def build_description(model: FmuModel, *, source_file: str) -> bytes:
 def check_identifier(identifier: str) -> None:
     """Raise :class:`~flexdesign.fmu.errors.FmuInputError` unless ``identifier`` is a C identifier."""
     if not _IDENTIFIER.match(identifier):
-        raise FmuInputError(f"model name {identifier!r} is not a C identifier")
+        raise rule_error("model_name", "must be a C identifier (letters, digits, _; not a digit "
+                         "first)", identifier, error=FmuInputError)

@@ -24,6 +24,7 @@ from flexdesign.compile import compile_function
 from flexdesign.fmu.archive import safe_extract
 from flexdesign.fmu.cosim import _instances
 from flexdesign.fmu.errors import FmuInputError, FmuSimulationError
+from flexdesign.fmu.inputs import whole_steps
 from flexdesign.fmu.instance import CoSimulationInstance
 from flexdesign.fmu.model import FmuModel
 
@@ -112,10 +113,7 @@ def hil_run(params: Any, library: Path, plant_fmu: Path, *, duration: float,
 
     model, loop = library_model(params)
     h = loop.period
-    n = int(round(duration / h))
-    if n < 1 or abs(n * h - duration) > 1e-9 * max(1.0, duration):
-        raise FmuInputError(f"duration: {duration!r} must be a positive multiple of the "
-                            f"period {h}")
+    n = whole_steps(duration, h, of="the period")
     sensors = compile_function(loop.parts.rig_sensors)
     first = loop.n_plant + loop.n_controller
     xs = loop.x0[first:first + loop.n_sensor + loop.n_rng]

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from flexdesign.fmu.errors import FmuInputError
+from flexdesign.schema import did_you_mean
 
 __all__ = ["CoSimulationInstance", "ModelExchangeInstance"]
 
@@ -58,7 +59,8 @@ class _Instance:
         """``ctypes`` array of the value references of ``names``."""
         unknown = sorted(set(names) - set(self.vr))
         if unknown:
-            raise FmuInputError(f"{self.label}: no variables named {unknown}")
+            raise FmuInputError(f"{self.label}: no variables named {unknown}"
+                                f"{did_you_mean(unknown[0], self.vr)}")
         return (ctypes.c_uint32 * len(names))(*(self.vr[n] for n in names))
 
     def get(self, vrs: ctypes.Array, out: ctypes.Array) -> None:

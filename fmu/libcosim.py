@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from flexdesign.fmu.errors import FmuInputError
+from flexdesign.fmu.inputs import whole_steps
+from flexdesign.schema import did_you_mean
 
 __all__ = ["ImporterRun", "available", "run_fmu", "run_ssp", "version"]
 
@@ -115,12 +117,7 @@ def _prepare(duration: float, step: float) -> tuple[int, list[str]]:
     (its default level is debug); return the number of steps and an empty log."""
     if not available():
         raise FmuInputError("libcosimpy is not installed (pip install libcosimpy)")
-    for name, value in (("duration", duration), ("step", step)):
-        if not (np.isfinite(value) and value > 0):
-            raise FmuInputError(f"{name}: {value!r} must be finite and > 0")
-    n = int(round(duration / step))
-    if abs(n * step - duration) > 1e-9 * duration:
-        raise FmuInputError(f"duration {duration} is not a multiple of step {step}")
+    n = whole_steps(duration, step)
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
     log_output_level(CosimLogLevel.WARNING)
@@ -176,11 +173,13 @@ def run_fmu(path: Path, *, duration: float, step: float, outputs: Sequence[str],
         refs = {_name(v.name): v.reference for v in execution.slave_variables(slave)}
         for name, value in (start_values or {}).items():
             if name not in refs:
-                raise FmuInputError(f"start_values: the FMU has no variable {name!r}")
+                raise FmuInputError(f"start_values: the FMU has no variable {name!r}"
+                                    f"{did_you_mean(name, refs)}")
             execution.real_initial_value(slave, refs[name], float(value))
     unknown = sorted(set(outputs) - set(refs))
     if unknown:
-        raise FmuInputError(f"outputs: the FMU has no variables {unknown}")
+        raise FmuInputError(f"outputs: the FMU has no variables {unknown}"
+                            f"{did_you_mean(unknown[0], refs)}")
     return _run(execution, {slave: {name: refs[name] for name in outputs}}, n, step, log)
 
 
@@ -204,10 +203,11 @@ def run_ssp(path: Path, *, duration: float, step: float,
     for component, names in outputs.items():
         if component not in index:
             raise FmuInputError(f"outputs: the SSP has no component {component!r} "
-                                f"(has {sorted(index)})")
+                                f"(has {sorted(index)}){did_you_mean(component, index)}")
         refs = {_name(v.name): v.reference for v in execution.slave_variables(index[component])}
         unknown = sorted(set(names) - set(refs))
         if unknown:
-            raise FmuInputError(f"outputs: component {component} has no variables {unknown}")
+            raise FmuInputError(f"outputs: component {component} has no variables {unknown}"
+                                f"{did_you_mean(unknown[0], refs)}")
         wanted[index[component]] = {f"{component}.{name}": refs[name] for name in names}
     return _run(execution, wanted, n, step, log)

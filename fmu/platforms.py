@@ -30,8 +30,9 @@ import tempfile
 from dataclasses import dataclass
 
 from flexdesign.fmu.errors import FmuInputError, ToolchainMissing
+from flexdesign.schema import FieldInfo, check
 
-__all__ = ["PLATFORMS", "Platform", "compiler_command", "compiler_version", "host_platform",
+__all__ = ["PLATFORMS", "PLATFORM", "Platform", "compiler_command", "compiler_version", "host_platform",
            "link_flags", "resolve"]
 
 
@@ -63,6 +64,11 @@ PLATFORMS: dict[str, Platform] = {p.name: p for p in (
     Platform("aarch64-darwin", "aarch64-darwin", "aarch64-darwin", ".dylib",
              "PyPI's ziglang (pip install ziglang: zig cc)"),
 )}
+#: The rule of one name of ``--platforms`` (:data:`flexdesign.fmu.inputs.INPUTS`): a platform,
+#: ``native`` (this machine's) or ``all``.
+PLATFORM = FieldInfo("", "a platform of the FMU's binaries", "choice",
+                     choices=(*PLATFORMS, "native", "all"))
+_LIST = FieldInfo("", "the platforms of the FMU's binaries", "names")
 _CROSS = {"x86_64-windows": "x86_64-w64-mingw32-gcc", "aarch64-linux": "aarch64-linux-gnu-gcc"}
 _ZIG_TARGET = {"x86_64-darwin": "x86_64-macos", "aarch64-darwin": "aarch64-macos"}
 
@@ -98,8 +104,8 @@ def compiler_command(name: str) -> list[str]:
     from flexdesign import compile as _compile
 
     if name not in PLATFORMS:
-        raise FmuInputError(f"--platforms: unknown platform {name!r}; choose from "
-                            f"{', '.join(PLATFORMS)}, native or all")
+        check("platforms", PLATFORM, name, error=FmuInputError)  # native, all: not a platform
+        raise FmuInputError(f"platforms: {name!r} names a set of platforms, not one")
     if name == host_platform():
         cc = _compile.find_compiler()
         if cc is not None:
@@ -110,7 +116,7 @@ def compiler_command(name: str) -> list[str]:
         zig = _zig()
         if zig is not None:
             return [*zig, "cc", "-target", _ZIG_TARGET[name]]
-    raise ToolchainMissing(f"--platforms: no compiler for {name} here; install "
+    raise ToolchainMissing(f"platforms: no compiler for {name} here; install "
                            f"{PLATFORMS[name].install}")
 
 
@@ -132,11 +138,10 @@ def resolve(spec: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
     ToolchainMissing
         A platform whose compiler is missing.
     """
-    names = spec.split(",") if isinstance(spec, str) else list(spec)
-    names = [n.strip() for n in names]
-    if not names or any(not n for n in names):
-        raise FmuInputError(f"--platforms: {spec!r} must be native, all or a comma-separated "
-                            f"list of {', '.join(PLATFORMS)}")
+    names = check("platforms", _LIST, spec if isinstance(spec, str) else ",".join(spec),
+                  error=FmuInputError)
+    for n in names:
+        check("platforms", PLATFORM, n, error=FmuInputError)
     host = host_platform()
     out: list[str] = [host] if host in PLATFORMS else []
     for n in names:

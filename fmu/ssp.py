@@ -35,6 +35,7 @@ from flexdesign.fmu.archive import read_member, safe_extract
 from flexdesign.fmu.cosim import PLANT_CONTROLLER, Connection, CosimResult, run_cs_master
 from flexdesign.fmu.errors import FmuInputError, FmuValidationError
 from flexdesign.fmu.generate import si_base_units
+from flexdesign.fmu.inputs import check_input
 from flexdesign.progress import step
 
 __all__ = ["SSD_MEMBER", "SSV_MEMBER", "SspSystem", "export_ssp", "read_ssp",
@@ -144,16 +145,16 @@ def export_ssp(params: Any, out: Path, *, fmi_version: int = FMI_VERSION,
     Raises
     ------
     FmuInputError
-        A path not ending in ``.ssp``.
+        A path not ending in ``.ssp``, a bad version or stop time
+        (:data:`flexdesign.fmu.inputs.INPUTS`).
     FmuValidationError
         The SSD or SSV fails FMPy's SSP 1.0 schema validation (``.problems``).
     """
     from flexdesign.files import write_atomic
     from flexdesign.fmu.export import export_kind, kind_model
 
-    out = Path(out)
-    if out.suffix != ".ssp":
-        raise FmuInputError(f"SSP path {str(out)!r} must end in .ssp")
+    out = Path(check_input("ssp_path", str(out), where="out"))
+    check_input("stop_time", stop_time)
     members: dict[str, bytes] = {}
     models = {}
     with tempfile.TemporaryDirectory(prefix="flexdesign_ssp_") as tmp:

@@ -40,6 +40,7 @@ from flexdesign.defaults import C_REAL
 from flexdesign.fmu import generate
 from flexdesign.fmu.build import COMPILER_FLAGS
 from flexdesign.fmu.errors import FmuExportError, FmuInputError
+from flexdesign.fmu.inputs import REALS, check_input
 from flexdesign.fmu.model import FmuModel, deployed_controller
 from flexdesign.progress import step
 from flexdesign.system import Variable
@@ -61,8 +62,7 @@ __all__ = [
     "write_trace",
 ]
 
-#: Precisions of ``export-c --real``.
-REALS: tuple[str, ...] = ("double", "float")
+# REALS (the precisions of export-c --real): flexdesign.fmu.inputs's, re-exported.
 #: Static files of the library (``fmu/c``) and their names in the folder.
 _STATIC = {"fdc_controller.c": "fdc_controller.c", "fd_digital.h": "fd_digital.h",
            "fdc_main.c": "main.c", "fdc_m4_startup.c": "fdc_m4_startup.c",
@@ -327,8 +327,7 @@ def export_c(params: Any, out: Path, *, real: str = C_REAL, duration: float | No
     from flexdesign.defaults import DURATION_S
     from flexdesign.simulate import simulate
 
-    if real not in REALS:
-        raise FmuInputError(f"--real: {real!r} is not one of {', '.join(REALS)}")
+    check_input("real", real)
     out = Path(out)
     with step("building the deployed controller"):
         model, loop = library_model(params)

@@ -13,7 +13,6 @@ with fixed-step forward Euler, which is what a simple importer does:
 from __future__ import annotations
 
 import gc
-import math
 import os
 import resource
 import tempfile
@@ -25,7 +24,9 @@ import numpy as np
 
 from flexdesign.fmu.archive import safe_extract
 from flexdesign.fmu.errors import FmuInputError, FmuSimulationError
+from flexdesign.fmu.inputs import check_input
 from flexdesign.fmu.instance import CoSimulationInstance, ModelExchangeInstance
+from flexdesign.schema import rule_error
 
 __all__ = ["CycleReport", "instance_cycles", "resident_kib", "run_instances"]
 
@@ -119,8 +120,9 @@ def run_instances(fmu_path: Path, start_values: Sequence[Mapping[str, float]], *
     """
     if not start_values:
         raise FmuInputError("start_values: at least one instance is needed")
-    if not (math.isfinite(step) and step > 0 and duration >= step):
-        raise FmuInputError("step must be > 0 and duration >= step")
+    step, duration = check_input("step", step), check_input("duration", duration)
+    if duration < step:
+        raise rule_error("duration", f"must be >= step {step:g}", duration, error=FmuInputError)
     from fmpy.fmi1 import FMICallException
 
     log: list[str] = []
@@ -157,8 +159,9 @@ def instance_cycles(fmu_path: Path, *, cycles: int = 200, duration: float = 0.2,
     -------
     CycleReport
     """
-    if cycles <= warmup or warmup < 1:
-        raise FmuInputError("cycles must exceed warmup, and warmup must be >= 1")
+    check_input("warmup", warmup)
+    if check_input("cycles", cycles) <= warmup:
+        raise rule_error("cycles", f"must exceed warmup {warmup}", cycles, error=FmuInputError)
     from fmpy.fmi1 import FMICallException
 
     rss = np.empty(cycles)

@@ -60,8 +60,10 @@ import numpy as np
 from flexdesign.defaults import DURATION_S
 from flexdesign.fmu.archive import read_member, safe_extract
 from flexdesign.fmu.errors import FmuInputError, FmuSimulationError, ReferenceDiverged
+from flexdesign.fmu.inputs import check_input
 from flexdesign.fmu.model import U_COMMAND
 from flexdesign.fmu.reference import Reference
+from flexdesign.schema import did_you_mean, rule_error
 
 __all__ = [
     "CONTINUOUS_CS_TOLERANCES",
@@ -97,11 +99,10 @@ class Tolerance:
 
     def __post_init__(self) -> None:
         for name in ("atol", "rtol"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise FmuInputError(f"tolerance {name}: {value!r} must be finite and >= 0")
+            check_input(f"tolerance.{name}", getattr(self, name))
         if self.atol == 0 and self.rtol == 0:
-            raise FmuInputError("tolerance: atol and rtol cannot both be zero")
+            raise rule_error("tolerance", "atol and rtol must not both be 0",
+                             error=FmuInputError)
 
     def allowed(self, reference: np.ndarray) -> float:
         """Allowed deviation for the given reference signal."""
@@ -289,13 +290,14 @@ def simulate_fmu_file(path: Path, *, duration: float, output_interval: float,
     """
     import fmpy
 
-    if solver not in ("CVode", "Euler"):
-        raise FmuInputError(f"solver: {solver!r} is not one of 'CVode', 'Euler'")
+    check_input("solver", solver)
     for name, value in (("duration", duration), ("output_interval", output_interval)):
-        if not (math.isfinite(value) and value > 0):
-            raise FmuInputError(f"{name}: {value!r} must be finite and > 0")
+        check_input(name, value)
     if output_interval > duration:
-        raise FmuInputError("output_interval: must not exceed duration")
+        raise rule_error("output_interval", f"must not exceed duration {duration:g}",
+                         output_interval, error=FmuInputError)
+    if solver == "Euler" and step_size is not None:
+        check_input("step_size", step_size)
     messages: list[str] = []
     with tempfile.TemporaryDirectory(prefix="flexdesign_fmu_run_") as tmp:
         unzipdir = safe_extract(Path(path), Path(tmp))
@@ -303,7 +305,8 @@ def simulate_fmu_file(path: Path, *, duration: float, output_interval: float,
         names = {v.name for v in md.modelVariables}
         unknown = sorted(set(start_values or {}) - names) + sorted(set(outputs or ()) - names)
         if unknown:
-            raise FmuInputError(f"{Path(path).name}: no variables named {unknown}")
+            raise FmuInputError(f"{Path(path).name}: no variables named {unknown}"
+                                f"{did_you_mean(unknown[0], names)}")
         # FMPy's Model Exchange loop takes one solver step per output interval, so a fixed
         # Euler step is obtained by sampling at the step and thinning the result afterwards.
         stride = 1
@@ -314,9 +317,8 @@ def simulate_fmu_file(path: Path, *, duration: float, output_interval: float,
             stride = int(round(output_interval / euler_step))
             if not (euler_step > 0 and stride >= 1
                     and math.isclose(stride * euler_step, output_interval, rel_tol=1e-9)):
-                raise FmuInputError(
-                    f"step_size: output_interval {output_interval} must be a multiple of the "
-                    f"Euler step {euler_step}")
+                raise rule_error("output_interval", f"must be a multiple of the Euler step "
+                                 f"step_size {euler_step:g}", output_interval, error=FmuInputError)
             fmpy_interval = euler_step
         start = time.perf_counter()
         try:
@@ -689,8 +691,7 @@ def validate_against_simulation(fmu_path: Path, params: Any, *, duration: float 
     from flexdesign.fmu.reference import excitation, sampled_reference, system_reference
 
     fmu_path = Path(fmu_path)
-    if not (math.isfinite(duration) and duration > 0):
-        raise FmuInputError(f"duration: {duration!r} must be finite and > 0")
+    check_input("duration", duration)
     problems = validate_fmu_file(fmu_path)
     if problems and not fmu_path.is_file():
         raise FmuInputError(problems[0])

@@ -18,6 +18,7 @@ from flexdesign.batch import BatchOptions
 from flexdesign.controllers import get_law
 from flexdesign.controllers.loader import LAWS
 from flexdesign.errors import ParameterError
+from flexdesign.fmu.inputs import INPUTS as FMU_INPUTS
 from flexdesign.params import _SECTIONS, load_preset
 from flexdesign.schema import (
     CHECK_CRITERIA,
@@ -55,6 +56,7 @@ def _schemas() -> dict[str, dict[str, FieldInfo]]:
     out["command line"] = {"--" + k.replace("_", "-"): v for k, v in options.RULES_OF.items()}
     out["BatchOptions"] = _infos(BatchOptions)
     out["check criteria"] = dict(CHECK_CRITERIA)
+    out["FMU inputs"] = dict(FMU_INPUTS)
     return out
 
 
@@ -67,14 +69,14 @@ def _bad(info: FieldInfo):
     if info.rule in INTEGER_RULES:
         return (1 if info.rule == "count" else 0) - 1 if info.min_count is None else info.min_count - 1
     return {"positive": -1.0, "nonnegative": -1.0, "any": math.inf, "ratio": 1.0, "fraction": 0.0,
-            "probability": 1.5, "positive_or_inf": 0.0, "choice": "no such choice", "bool": 1,
+            "probability": 1.5, "positive_or_inf": 0.0, "choice": "qqq", "bool": 1,
             "names": "a,,b", "path": 1.0}[info.rule]
 
 
 def test_every_table_is_walked():
     assert {"config [plant]", "config [link]", "config [sensors]", "law adaptive", "law lqg",
             "law pd_strain", "uncertainty spec", "tune spec", "command line", "BatchOptions",
-            "check criteria"} <= set(SCHEMAS)
+            "check criteria", "FMU inputs"} <= set(SCHEMAS)
     assert all(SCHEMAS.values())
     assert len(ENTRIES) > 100
 
@@ -192,6 +194,82 @@ def test_every_tune_spec_key_reads_the_shape(key):
     with pytest.raises(ParameterError) as exc:
         tune.parse_tune_spec(spec, BASE, source="t.toml")
     assert str(exc.value) == f"t.toml: {key}: {rule_text(info)}, got {shown(_bad(info))}"
+
+
+def _fmu_entry_points(tmp) -> dict:
+    """Each FMU input -> (what the message names, a call of the function that reads it); every
+    call fails on the bad value before it reads a file or builds anything."""
+    from flexdesign.fmu import cosim, export, fmusim, fuzz, ssp, standalone, stress, validate
+
+    fmu = tmp / "x.fmu"
+    kind = export.export_kind
+    run = validate.simulate_fmu_file
+    return {
+        "kind": ("kind", lambda v: kind(v, BASE, fmu)),
+        "fmi_version": ("fmi_version", lambda v: kind("plant", BASE, fmu, fmi_version=v)),
+        "interface": ("interface", lambda v: kind("plant", BASE, fmu, interface=v)),
+        "timing": ("timing", lambda v: kind("closed-loop", BASE, fmu, timing=v)),
+        "platforms": ("platforms", lambda v: kind("plant", BASE, fmu, platforms=v)),
+        "reference_duration": ("reference_duration",
+                               lambda v: kind("plant", BASE, fmu, reference_duration=v)),
+        "real": ("real", lambda v: standalone.export_c(BASE, tmp / "c", real=v)),
+        "path": ("path", lambda v: export.export_model(None, v, variant=export.Variant(),
+                                                       stop_time=1.0)),
+        "ssp_path": ("out", lambda v: ssp.export_ssp(BASE, v)),
+        "stop_time": ("stop_time", lambda v: ssp.export_ssp(BASE, tmp / "x.ssp", stop_time=v)),
+        "duration": ("duration", lambda v: validate.validate_against_simulation(fmu, BASE,
+                                                                                duration=v)),
+        "output_interval": ("output_interval", lambda v: run(fmu, duration=1.0, output_interval=v)),
+        "solver": ("solver", lambda v: run(fmu, duration=1.0, output_interval=0.1, solver=v)),
+        "step_size": ("step_size", lambda v: run(fmu, duration=1.0, output_interval=0.1,
+                                                 solver="Euler", step_size=v)),
+        "tolerance.atol": ("tolerance.atol", lambda v: validate.Tolerance(atol=v, rtol=1.0)),
+        "tolerance.rtol": ("tolerance.rtol", lambda v: validate.Tolerance(atol=1.0, rtol=v)),
+        "step": ("step", lambda v: cosim.run_cs_master({}, (), duration=1.0, step=v)),
+        "order": ("order", lambda v: cosim.run_cs_master({}, (), duration=1.0, step=1e-3, order=v)),
+        "fmusim.solver": ("solver", lambda v: fmusim.Fmusim(tmp, solver=v)),
+        "fmusim.tolerance": ("tolerance", lambda v: fmusim.Fmusim(tmp, tolerance=v)),
+        "calls": ("calls", lambda v: fuzz.fuzz_fmu(fmu, calls=v)),
+        "cycles": ("cycles", lambda v: stress.instance_cycles(fmu, cycles=v)),
+        "warmup": ("warmup", lambda v: stress.instance_cycles(fmu, warmup=v)),
+    }
+
+
+@pytest.mark.parametrize("key", sorted(FMU_INPUTS))
+def test_every_fmu_input_reads_the_shape(key, tmp_path):
+    """A bad value of each FMU input, given to the function that reads it, is refused with the
+    key's rule: ``<key>: <rule sentence>, got <value>``, an FmuInputError (exit 2)."""
+    from flexdesign.fmu.errors import FmuInputError
+
+    entry = _fmu_entry_points(tmp_path)
+    assert set(entry) == set(FMU_INPUTS)
+    where, call = entry[key]
+    info = FMU_INPUTS[key]
+    bad = str((tmp_path / "x.zip").resolve()) if info.rule == "path" else _bad(info)
+    with pytest.raises(FmuInputError) as exc:
+        call(bad)
+    assert str(exc.value) == f"{where}: {rule_text(info)}, got {shown(bad)}"
+    assert list(tmp_path.iterdir()) == []  # refused before anything is written
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: check("kind", FMU_INPUTS["kind"], "closed_loop"),
+     "kind: must be one of closed-loop, plant, controller, got 'closed_loop' (did you mean "
+     "'closed-loop'?)"),
+    (lambda: check("platforms", FMU_INPUTS["platforms"], "x86_64-linx"),
+     "platforms: must be one of x86_64-linux, x86_64-windows, aarch64-linux, x86_64-darwin, "
+     "aarch64-darwin, native, all, got 'x86_64-linx' (did you mean 'x86_64-linux'?)"),
+    (lambda: check("fmi_version", FMU_INPUTS["fmi_version"], 2.0),
+     "fmi_version: must be one of 2, 3, got 2.0"),
+    (lambda: from_text(FMU_INPUTS["interface"], "mex"),
+     "must be one of cs, me, got mex (did you mean 'me'?)"),
+])
+def test_an_unknown_choice_gets_the_closest_one_and_a_choice_keeps_its_type(call, message):
+    with pytest.raises(ParameterError) as exc:
+        call()
+    assert str(exc.value) == message
+    assert from_text(FMU_INPUTS["fmi_version"], "3") == 3  # an integer choice from its text
+    assert check("fmi_version", FMU_INPUTS["fmi_version"], 3) == 3
 
 
 def test_the_duration_rule_is_one():

@@ -41,9 +41,12 @@ def test_export_fmu_fmi3_me_continuous_stays_reachable(tmp_path):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--kind", "plant", "--fmi-version", "1"], "invalid choice: 1"),
-    (["--kind", "plant", "--interface", "hybrid"], "invalid choice: 'hybrid'"),
-    (["--kind", "plant", "--timing", "clocked"], "invalid choice: 'clocked'"),
+    (["--kind", "plant", "--fmi-version", "1"], "--fmi-version: must be one of 2, 3, got 1\n"),
+    (["--kind", "plant", "--interface", "hybrid"], "--interface: must be one of cs, me, got hybrid\n"),
+    (["--kind", "plant", "--timing", "clocked"], "--timing: must be one of sampled, continuous, got "
+                                                 "clocked\n"),
+    (["--kind", "closedloop"], "--kind: must be one of closed-loop, plant, controller, got "
+                               "closedloop (did you mean 'closed-loop'?)\n"),
 ])
 def test_export_fmu_unknown_variant_exits_2(argv, message, capsys):
     assert main(["export-fmu", *argv]) == 2
@@ -52,7 +55,7 @@ def test_export_fmu_unknown_variant_exits_2(argv, message, capsys):
 
 @pytest.mark.parametrize("argv, message", [
     (["--kind", "plant", "--duration", "0.0005"], "not a multiple of the sampling period"),
-    (["--kind", "plant", "--out", "x.zip"], "must end in .fmu"),
+    (["--kind", "plant", "--out", "x.zip"], "--out: must end in .fmu, got x.zip"),
     (["--kind", "plant", "--timing", "continuous"], "--timing: applies to the closed loop and the "
                                                     "controller"),
 ])

@@ -56,9 +56,9 @@ def test_jacobi_pair_equals_the_loop_with_one_more_sample_of_delay(export, param
 @pytest.mark.slow
 def test_master_rejects_bad_arguments(export):
     fmus = {"plant": export("plant", 2), "controller": export("controller", 2)}
-    with pytest.raises(ParameterError, match="not a multiple of step"):
+    with pytest.raises(ParameterError, match=r"^duration: must be a multiple of step 0\.001, got 0\.0105$"):
         run_cs_master(fmus, PLANT_CONTROLLER, duration=0.0105, step=1e-3)
-    with pytest.raises(ParameterError, match="order: 'random'"):
+    with pytest.raises(ParameterError, match=r"^order: must be one of gauss-seidel, jacobi, got 'random'$"):
         run_cs_master(fmus, PLANT_CONTROLLER, duration=0.01, step=1e-3, order="random")
     with pytest.raises(ParameterError, match="no component 'plant'"):
         run_cs_master({"controller": fmus["controller"]}, PLANT_CONTROLLER, duration=0.01,

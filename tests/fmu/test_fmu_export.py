@@ -243,9 +243,10 @@ def test_export_rejects_bad_names(toy, tmp_path):
     bad = replace(toy, states=(Variable("x.y", "m", "bad"), toy.states[1]))
     with pytest.raises(ParameterError, match="not a valid FMU variable name"):
         export_fmu(bad, tmp_path / "bad.fmu")
-    with pytest.raises(ParameterError, match="not a C identifier"):
+    with pytest.raises(ParameterError, match=r"^model_name: must be a C identifier .*, got 'my model'$"):
         export_fmu(toy, tmp_path / "bad.fmu", model_name="my model")
-    with pytest.raises(ParameterError, match="must end in .fmu"):
+    with pytest.raises(ParameterError, match=r"^path: must end in \.fmu, got "
+                                             r"'.*bad\.zip'$"):
         export_fmu(toy, tmp_path / "bad.zip")
     assert list(tmp_path.iterdir()) == []
 
@@ -266,14 +267,26 @@ def test_export_rejects_constant_nan_output(toy, tmp_path):
 
 
 def test_export_rejects_unknown_kind_and_variant(params, tmp_path):
-    with pytest.raises(ParameterError, match="unknown FMU kind 'sensor'"):
+    with pytest.raises(ParameterError, match=r"^kind: must be one of closed-loop, plant, "
+                                             r"controller, got 'sensor'$"):
         export_kind("sensor", params, tmp_path / "x.fmu")
-    with pytest.raises(ParameterError, match="fmi_version: 1 is not one of 2, 3"):
+    with pytest.raises(ParameterError, match=r"^kind: .*, got 'closed_loop' \(did you mean "
+                                             r"'closed-loop'\?\)$"):
+        export_kind("closed_loop", params, tmp_path / "x.fmu")
+    with pytest.raises(ParameterError, match=r"^fmi_version: must be one of 2, 3, got 1$"):
         export_kind("plant", params, tmp_path / "x.fmu", fmi_version=1)
-    with pytest.raises(ParameterError, match="interface: 'se' is not one of"):
+    with pytest.raises(ParameterError, match=r"^fmi_version: must be one of 2, 3, got '3'$"):
+        export_kind("plant", params, tmp_path / "x.fmu", fmi_version="3")
+    with pytest.raises(ParameterError, match=r"^interface: must be one of cs, me, got 'se'"):
         export_kind("plant", params, tmp_path / "x.fmu", interface="se")
-    with pytest.raises(ParameterError, match="timing: 'clocked' is not one of"):
+    with pytest.raises(ParameterError, match=r"^timing: must be one of sampled, continuous, got "
+                                             r"'clocked'$"):
         export_kind("plant", params, tmp_path / "x.fmu", timing="clocked")
+    with pytest.raises(ParameterError, match=r"^reference_duration: must be > 0, got -1$"):
+        export_kind("plant", params, tmp_path / "x.fmu", reference_duration=-1.0)
+    with pytest.raises(ParameterError, match=r"^out: must end in \.fmu, got "
+                                             r"'.*x\.zip'$"):
+        export_kind("plant", params, tmp_path / "x.zip")
     assert list(tmp_path.iterdir()) == []
 
 

@@ -229,10 +229,15 @@ def test_aarch64_binary_under_qemu_agrees_with_linux(multi, native_theta, tmp_pa
 def test_platform_lists_resolve(monkeypatch):
     assert resolve("native") == (host_platform(),)
     assert resolve(f"native,{host_platform()}") == (host_platform(),)
-    with pytest.raises(ValueError, match="unknown platform 'x86_64-beos'"):
+    with pytest.raises(ValueError, match=r"^platforms: must be one of x86_64-linux, .*, native, all, "
+                                         r"got 'x86_64-beos' \(did you mean 'x86_64-\w+'\?\)$"):
         resolve("native,x86_64-beos")
-    with pytest.raises(ValueError, match="must be native, all or a comma-separated list"):
+    with pytest.raises(ValueError, match=r"^platforms: must be a comma-separated list of names, "
+                                         r"got 'native,,'$"):
         resolve("native,,")
+    with pytest.raises(ValueError, match=r"^platforms: must be a comma-separated list of names, "
+                                         r"got ''$"):
+        resolve(())
 
 
 def test_missing_cross_compiler_is_refused_with_exit_2(tmp_path, monkeypatch, capsys):
@@ -251,4 +256,6 @@ def test_missing_cross_compiler_is_refused_with_exit_2(tmp_path, monkeypatch, ca
     assert "Traceback" not in err and not out.exists()
     code = cli.main(["export-fmu", "--kind", "plant", "--platforms", "windows",
                      "--out", str(out)])
-    assert code == 2 and "unknown platform 'windows'" in capsys.readouterr().err
+    assert code == 2 and ("platforms: must be one of x86_64-linux, x86_64-windows, aarch64-linux, "
+                          "x86_64-darwin, aarch64-darwin, native, all, got 'windows' (did you mean "
+                          "'x86_64-windows'?)\n") in capsys.readouterr().err

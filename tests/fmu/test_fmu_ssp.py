@@ -65,5 +65,5 @@ def test_fmpy_ssp_runner_gives_the_loop_with_one_more_sample_of_delay(ssp, param
 
 
 def test_ssp_rejects_bad_suffix(params, tmp_path):
-    with pytest.raises(ParameterError, match="must end in .ssp"):
+    with pytest.raises(ParameterError, match=r"^out: must end in \.ssp, got '.*x\.zip'$"):
         export_ssp(params, tmp_path / "x.zip")

@@ -87,9 +87,9 @@ def test_unwritable_out_fails_before_any_work(tmp_path, capsys):
 def test_bad_precision_is_refused(tmp_path, capsys):
     code = main(["export-c", "--real", "half", "--out", str(tmp_path / "c")])
     assert code == 2
-    assert "--real" in capsys.readouterr().err
+    assert "--real: must be one of double, float, got half\n" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
-    with pytest.raises(FmuInputError, match="--real: 'half' is not one of double, float"):
+    with pytest.raises(FmuInputError, match=r"^real: must be one of double, float, got 'half'$"):
         export_c(load_params(None), tmp_path / "c", real="half")
 
 

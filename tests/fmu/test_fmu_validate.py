@@ -102,7 +102,7 @@ def test_compare_run_reports_violations():
     short = FmuSimulation(t[:2], {"theta": np.zeros(2)})
     assert any("stopped at t = 0.001 s" in p
                for p in compare_run(short, ref, {}, label="x").problems)
-    with pytest.raises(ParameterError, match="atol and rtol cannot both be zero"):
+    with pytest.raises(ParameterError, match=r"^tolerance: atol and rtol must not both be 0$"):
         Tolerance()
 
 
