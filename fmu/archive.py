@@ -27,35 +27,40 @@ MAX_MEMBER_BYTES = 256 * 1024 * 1024
 MAX_TOTAL_BYTES = 512 * 1024 * 1024
 
 
-def safe_member_name(name: str) -> PurePosixPath:
+def safe_member_name(name: str, *, archive: str = "") -> PurePosixPath:
     """Return the member name as a relative path, or raise if it could escape the target.
 
     Raises
     ------
     FmuInputError
-        For absolute names, ``..`` components, drive letters or backslashes.
+        For absolute names, ``..`` components, drive letters or backslashes (the message
+        names the ``archive`` file, when given).
     """
+    where = f"{archive}: " if archive else ""
     if not name or "\\" in name or "\x00" in name:
-        raise FmuInputError(f"unsafe archive member name {name!r}")
+        raise FmuInputError(f"{where}unsafe archive member name {name!r}")
     path = PurePosixPath(name)
     if path.is_absolute() or ".." in path.parts or (path.parts and ":" in path.parts[0]):
-        raise FmuInputError(f"unsafe archive member name {name!r}")
+        raise FmuInputError(f"{where}unsafe archive member name {name!r}")
     return path
 
 
 def _check_archive(archive: zipfile.ZipFile) -> list[zipfile.ZipInfo]:
     infos = archive.infolist()
     total = 0
+    name = archive.filename or "the archive"
     for info in infos:
-        safe_member_name(info.filename)
+        safe_member_name(info.filename, archive=name)
         mode = info.external_attr >> 16
         if stat.S_ISLNK(mode):
-            raise FmuInputError(f"archive member {info.filename!r} is a symbolic link")
+            raise FmuInputError(f"{name}: archive member {info.filename!r} is a symbolic link")
         if info.file_size > MAX_MEMBER_BYTES:
-            raise FmuInputError(f"archive member {info.filename!r} is too large")
+            raise FmuInputError(f"{name}: archive member {info.filename!r} is too large "
+                                f"({info.file_size} bytes; at most {MAX_MEMBER_BYTES})")
         total += info.file_size
     if total > MAX_TOTAL_BYTES:
-        raise FmuInputError("archive is too large when extracted")
+        raise FmuInputError(f"{name}: the archive is too large when extracted ({total} bytes; "
+                            f"at most {MAX_TOTAL_BYTES})")
     return infos
 
 
@@ -108,10 +113,11 @@ def safe_extract(path: Path, destination: Path) -> Path:
     destination.mkdir(parents=True, exist_ok=True)
     with _open(path) as archive:
         for info in _check_archive(archive):
-            rel = safe_member_name(info.filename)
+            rel = safe_member_name(info.filename, archive=str(path))
             target = (destination / rel).resolve()
             if target != destination and destination not in target.parents:
-                raise FmuInputError(f"archive member {info.filename!r} escapes the target")
+                raise FmuInputError(f"{path}: archive member {info.filename!r} escapes the "
+                                    f"target {destination}")
             if info.is_dir():
                 target.mkdir(parents=True, exist_ok=True)
                 continue
