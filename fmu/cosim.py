@@ -42,7 +42,7 @@ from flexdesign.fmu.archive import safe_extract
 from flexdesign.fmu.errors import FmuInputError, FmuSimulationError
 from flexdesign.fmu.inputs import ORDERS, check_input, whole_steps
 from flexdesign.fmu.instance import CoSimulationInstance, ModelExchangeInstance
-from flexdesign.schema import did_you_mean
+from flexdesign.schema import did_you_mean, rule_error
 
 __all__ = ["ORDERS", "PLANT_CONTROLLER", "Connection", "CosimResult", "cosimulate",
            "cosimulate_continuous", "run_cs_master", "run_master"]
@@ -324,7 +324,8 @@ def run_cs_master(components: Mapping[str, Path], connections: Sequence[Connecti
     n = whole_steps(duration, step)
     sequence = list(sequence or components)
     if sorted(sequence) != sorted(components):
-        raise FmuInputError(f"sequence {sequence} must name each of {sorted(components)} once")
+        raise rule_error("sequence", f"must name each of {sorted(components)} once", sequence,
+                         error=FmuInputError)
     for c in connections:
         for name in (c.source, c.target):
             if name not in components:

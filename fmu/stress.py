@@ -119,7 +119,8 @@ def run_instances(fmu_path: Path, start_values: Sequence[Mapping[str, float]], *
         Outputs (by name) of each instance on the grid ``0, step, ..., duration``.
     """
     if not start_values:
-        raise FmuInputError("start_values: at least one instance is needed")
+        raise rule_error("start_values", "must give the start values of at least one instance",
+                         list(start_values), error=FmuInputError)
     step, duration = check_input("step", step), check_input("duration", duration)
     if duration < step:
         raise rule_error("duration", f"must be >= step {step:g}", duration, error=FmuInputError)

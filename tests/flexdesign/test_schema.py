@@ -272,6 +272,36 @@ def test_an_unknown_choice_gets_the_closest_one_and_a_choice_keeps_its_type(call
     assert check("fmi_version", FMU_INPUTS["fmi_version"], 3) == 3
 
 
+def test_the_rules_between_two_fmu_arguments_read_the_same_shape(tmp_path):
+    """A duration that is no whole number of steps, an output interval past the duration, ...:
+    ``<key>: <sentence naming the other>, got <value>``, before any file is read."""
+    from flexdesign.fmu import cosim, stress, validate
+    from flexdesign.fmu.errors import FmuInputError
+
+    fmu = tmp_path / "x.fmu"
+    cases = [
+        (lambda: cosim.run_cs_master({}, (), duration=0.0105, step=1e-3),
+         "duration: must be a multiple of step 0.001, got 0.0105"),
+        (lambda: cosim.run_cs_master({"plant": fmu}, (), duration=0.01, step=1e-3,
+                                     sequence=["plnt"]),
+         "sequence: must name each of ['plant'] once, got ['plnt']"),
+        (lambda: validate.simulate_fmu_file(fmu, duration=1.0, output_interval=2.0),
+         "output_interval: must not exceed duration 1, got 2"),
+        (lambda: validate.Tolerance(), "tolerance: atol and rtol must not both be 0"),
+        (lambda: stress.instance_cycles(fmu, cycles=20, warmup=20),
+         "cycles: must exceed warmup 20, got 20"),
+        (lambda: stress.run_instances(fmu, [{}], duration=1e-4, step=1e-3),
+         "duration: must be >= step 0.001, got 0.0001"),
+        (lambda: stress.run_instances(fmu, [], duration=1.0, step=1e-3),
+         "start_values: must give the start values of at least one instance, got []"),
+    ]
+    for call, message in cases:
+        with pytest.raises(FmuInputError) as exc:
+            call()
+        assert str(exc.value) == message
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_the_duration_rule_is_one():
     assert options.RULES_OF["duration"] is DURATION is _infos(BatchOptions)["duration"]
     assert tune.SPEC_KEYS["duration"] is DURATION
