@@ -437,6 +437,7 @@ def export_fmu(system: SymbolicSystem, path: Path, *, model_name: str | None = N
         Constant inputs of that run (default: the inputs' start values).
     """
     variant = Variant(fmi_version, interface, "continuous")
+    check_input("step", step)
     identifier = model_name or system.name
     generate.check_identifier(identifier)
     model = continuous_system(system, identifier=identifier, step=step)

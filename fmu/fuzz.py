@@ -175,7 +175,8 @@ def fuzz_fmu(fmu: Path, *, calls: int = 5000, seed: int = 1, timeout: float = 18
     -------
     FuzzReport
     """
-    check_input("calls", calls)
+    for name, value in (("calls", calls), ("seed", seed), ("timeout", timeout)):
+        check_input(name, value)
     version, token, nvars, nx, nz, period, interface = _description(fmu)
     library = sanitized_binary(fmu)
     env = dict(os.environ, ASAN_OPTIONS="detect_leaks=1:halt_on_error=1:abort_on_error=0",

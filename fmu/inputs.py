@@ -65,7 +65,8 @@ INPUTS: dict[str, FieldInfo] = {
     "stop_time": FieldInfo("s", "DefaultExperiment stopTime of the FMU", _TIME),
     "reference_duration": FieldInfo("s", "length of the shipped in-process reference", _TIME),
     "duration": DURATION,
-    "step": FieldInfo("s", "communication step of a co-simulation or instance run", _TIME),
+    "step": FieldInfo("s", "communication step: of a co-simulation, of an instance run, of an "
+                      "exported system's FMU", _TIME),
     "output_interval": FieldInfo("s", "output interval of an FMU run", _TIME),
     "step_size": FieldInfo("s", "the fixed step of an Euler run", _TIME),
     "solver": FieldInfo("", "Model Exchange solver of an FMPy run", "choice",
@@ -78,7 +79,10 @@ INPUTS: dict[str, FieldInfo] = {
     "fmusim.solver": FieldInfo("", "Model Exchange solver of an fmusim run", "choice",
                                choices=FMUSIM_SOLVERS),
     "fmusim.tolerance": FieldInfo("", "CVODE relative tolerance of an fmusim run", "positive"),
+    "relative_tolerance": FieldInfo("", "CVode relative tolerance of an FMPy run", "positive"),
     "calls": FieldInfo("", "FMI calls of a fuzzing run", "count"),
+    "seed": FieldInfo("", "seed of the fuzzing harness's random sequence", "seed"),
+    "timeout": FieldInfo("s", "wall-clock limit of a fuzzing run", _TIME),
     "cycles": FieldInfo("", "load/instantiate/simulate/free cycles", "count"),
     "warmup": FieldInfo("", "cycles left out of the growth figure", "count"),
 }

@@ -161,6 +161,8 @@ def instance_cycles(fmu_path: Path, *, cycles: int = 200, duration: float = 0.2,
     CycleReport
     """
     check_input("warmup", warmup)
+    check_input("step", step)
+    check_input("duration", duration)
     if check_input("cycles", cycles) <= warmup:
         raise rule_error("cycles", f"must exceed warmup {warmup}", cycles, error=FmuInputError)
     from fmpy.fmi1 import FMICallException

@@ -291,6 +291,7 @@ def simulate_fmu_file(path: Path, *, duration: float, output_interval: float,
     import fmpy
 
     check_input("solver", solver)
+    check_input("relative_tolerance", relative_tolerance)
     for name, value in (("duration", duration), ("output_interval", output_interval)):
         check_input(name, value)
     if output_interval > duration:

@@ -229,7 +229,12 @@ def _fmu_entry_points(tmp) -> dict:
         "order": ("order", lambda v: cosim.run_cs_master({}, (), duration=1.0, step=1e-3, order=v)),
         "fmusim.solver": ("solver", lambda v: fmusim.Fmusim(tmp, solver=v)),
         "fmusim.tolerance": ("tolerance", lambda v: fmusim.Fmusim(tmp, tolerance=v)),
+        "relative_tolerance": ("relative_tolerance",
+                               lambda v: run(fmu, duration=1.0, output_interval=0.1,
+                                             relative_tolerance=v)),
         "calls": ("calls", lambda v: fuzz.fuzz_fmu(fmu, calls=v)),
+        "seed": ("seed", lambda v: fuzz.fuzz_fmu(fmu, seed=v)),
+        "timeout": ("timeout", lambda v: fuzz.fuzz_fmu(fmu, timeout=v)),
         "cycles": ("cycles", lambda v: stress.instance_cycles(fmu, cycles=v)),
         "warmup": ("warmup", lambda v: stress.instance_cycles(fmu, warmup=v)),
     }
