@@ -39,7 +39,7 @@ INTERFACES: tuple[str, ...] = ("cs", "me")
 TIMINGS: tuple[str, ...] = ("sampled", "continuous")
 #: Precisions of the standalone controller library (``flexdesign export-c --real``).
 REALS: tuple[str, ...] = ("double", "float")
-#: Orders of the co-simulation master's steps (:func:`flexdesign.fmu.cosim.cosimulate_system`).
+#: Orders of the co-simulation master's steps (:func:`flexdesign.fmu.cosim.run_cs_master`).
 ORDERS: tuple[str, ...] = ("gauss-seidel", "jacobi")
 #: Model Exchange solvers of an FMPy run (:func:`flexdesign.fmu.validate.simulate_fmu_file`).
 FMPY_SOLVERS: tuple[str, ...] = ("CVode", "Euler")
