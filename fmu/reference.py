@@ -86,8 +86,8 @@ def thin(reference: Reference, interval: float) -> Reference:
 def _samples(period: float, duration: float) -> int:
     n = int(round(duration / period))
     if n < 1 or abs(n * period - duration) > 1e-9 * max(duration, 1.0):
-        raise FmuInputError(f"duration {duration} is not a multiple of the sampling period "
-                            f"{period}")
+        raise FmuInputError(f"duration: must be a multiple of the sampling period {period:g}, "
+                            f"got {duration:g}")
     return n
 
 

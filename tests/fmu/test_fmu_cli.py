@@ -54,7 +54,8 @@ def test_export_fmu_unknown_variant_exits_2(argv, message, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--kind", "plant", "--duration", "0.0005"], "not a multiple of the sampling period"),
+    (["--kind", "plant", "--duration", "0.0005"], "duration: must be a multiple of the sampling period "
+                                                     "0.001, got 0.0005\n"),
     (["--kind", "plant", "--out", "x.zip"], "--out: must end in .fmu, got x.zip"),
     (["--kind", "plant", "--timing", "continuous"], "--timing: applies to the closed loop and the "
                                                     "controller"),
