@@ -133,9 +133,10 @@ def test_unsafe_archive_member_is_reported(tmp_path, toy_fmu):
             dst.writestr(info, src.read(info))
         dst.writestr("../../outside.txt", "x")
     problems = validate_fmu_file(evil)
-    assert problems and "unsafe archive member" in problems[0]
-    with pytest.raises(ParameterError, match="unsafe archive member"):
+    assert problems and f"{evil}: unsafe archive member name '../../outside.txt'" in problems[0]
+    with pytest.raises(ParameterError) as exc:  # the message names the archive and the member
         simulate_fmu_file(evil, duration=1.0, output_interval=0.1)
+    assert str(exc.value) == f"{evil}: unsafe archive member name '../../outside.txt'"
     assert not (tmp_path.parent / "outside.txt").exists()
 
 
