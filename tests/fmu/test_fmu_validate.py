@@ -124,6 +124,8 @@ def test_validate_rejects_a_foreign_model(toy_fmu, params):
 def test_simulate_rejects_unknown_start_value(toy_fmu):
     with pytest.raises(ParameterError, match="no variables named \\['nope'\\]"):
         simulate_fmu_file(toy_fmu, duration=1.0, output_interval=0.1, start_values={"nope": 1})
+    with pytest.raises(ParameterError, match=r"no variables named \['kk'\] \(did you mean 'k'\?\)$"):
+        simulate_fmu_file(toy_fmu, duration=1.0, output_interval=0.1, start_values={"kk": 1})
 
 
 def test_unsafe_archive_member_is_reported(tmp_path, toy_fmu):
