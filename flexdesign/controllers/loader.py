@@ -18,7 +18,6 @@ of the loop's tables (a plant state, a shaper's impulse) is refused when the law
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import importlib
 import importlib.util
@@ -84,10 +83,8 @@ def resolve_spec(spec: Any, base_dir: str | Path | None = None) -> str:
         return spec
     target, sep, cls = spec.rpartition(":")
     if not sep:
-        close = difflib.get_close_matches(spec, list(LAWS), n=1)
-        hint = f"did you mean {close[0]!r}? " if close else ""
-        raise _bad(spec, f"is not a built-in law ({hint}built-in: {', '.join(LAWS)}) nor "
-                         "'file.py:Class' or 'package.module:Class'")
+        raise _bad(spec, f"is not a built-in law (built-in: {', '.join(LAWS)}) nor "
+                         f"'file.py:Class' or 'package.module:Class'{did_you_mean(spec, LAWS)}")
     if not _CLASS.match(cls):
         raise _bad(spec, f"names the class {cls!r}, which is not a valid class name")
     if target.endswith(".py"):

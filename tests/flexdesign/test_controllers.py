@@ -110,7 +110,7 @@ def test_a_missing_law_file_and_a_malformed_spec_are_refused(tmp_path):
         load_params(cfg)
     cfg.write_text('[controller]\nlaw = "pd_strian"\n')
     with pytest.raises(ParameterError, match=r"controller\.law: 'pd_strian' is not a built-in law "
-                                             r"\(did you mean 'pd_strain'\?"):
+                                             r"\(built-in: .*\) nor .* \(did you mean 'pd_strain'\?\)$"):
         load_params(cfg)
 
 
