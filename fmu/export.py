@@ -344,8 +344,10 @@ def export_kind(kind: str, params: Any, out: Path, *, fmi_version: int = FMI_VER
     Raises
     ------
     FmuInputError
-        An unknown kind, version, interface, timing or platform, or a platform without its
-        compiler (:class:`~flexdesign.fmu.errors.ToolchainMissing`).
+        An unknown kind, version, interface, timing or platform, an ``out`` not ending in
+        ``.fmu``, a ``reference_duration`` that is not a time > 0 (the rules of
+        :data:`flexdesign.fmu.inputs.INPUTS`), or a platform without its compiler
+        (:class:`~flexdesign.fmu.errors.ToolchainMissing`).
     ReferenceDiverged
         The reference run diverges before ``reference_duration`` (and ``until_divergence`` is
         false or does not apply): the FMU would stop there with an error status; nothing is

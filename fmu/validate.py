@@ -319,7 +319,8 @@ def simulate_fmu_file(path: Path, *, duration: float, output_interval: float,
             if not (euler_step > 0 and stride >= 1
                     and math.isclose(stride * euler_step, output_interval, rel_tol=1e-9)):
                 raise rule_error("output_interval", f"must be a multiple of the Euler step "
-                                 f"step_size {euler_step:g}", output_interval, error=FmuInputError)
+                                 f"{euler_step:g} (step_size)", output_interval,
+                                 error=FmuInputError)
             fmpy_interval = euler_step
         start = time.perf_counter()
         try:
