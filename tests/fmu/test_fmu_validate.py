@@ -128,6 +128,13 @@ def test_simulate_rejects_unknown_start_value(toy_fmu):
         simulate_fmu_file(toy_fmu, duration=1.0, output_interval=0.1, start_values={"kk": 1})
 
 
+def test_an_euler_step_that_does_not_divide_the_output_interval_is_refused(toy_fmu):
+    with pytest.raises(ParameterError, match=r"^output_interval: must be a multiple of the Euler "
+                                             r"step 0\.03 \(step_size\), got 0\.1$"):
+        simulate_fmu_file(toy_fmu, duration=1.0, output_interval=0.1, solver="Euler",
+                          step_size=0.03)
+
+
 def test_unsafe_archive_member_is_reported(tmp_path, toy_fmu):
     evil = tmp_path / "evil.fmu"
     with zipfile.ZipFile(toy_fmu) as src, zipfile.ZipFile(evil, "w") as dst:
