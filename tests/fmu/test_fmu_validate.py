@@ -102,7 +102,7 @@ def test_compare_run_reports_violations():
     short = FmuSimulation(t[:2], {"theta": np.zeros(2)})
     assert any("stopped at t = 0.001 s" in p
                for p in compare_run(short, ref, {}, label="x").problems)
-    with pytest.raises(ParameterError, match="atol and rtol cannot both be zero"):
+    with pytest.raises(ParameterError, match=r"^tolerance: atol and rtol must not both be 0$"):
         Tolerance()
 
 
@@ -124,6 +124,15 @@ def test_validate_rejects_a_foreign_model(toy_fmu, params):
 def test_simulate_rejects_unknown_start_value(toy_fmu):
     with pytest.raises(ParameterError, match="no variables named \\['nope'\\]"):
         simulate_fmu_file(toy_fmu, duration=1.0, output_interval=0.1, start_values={"nope": 1})
+    with pytest.raises(ParameterError, match=r"no variables named \['kk'\] \(did you mean 'k'\?\)$"):
+        simulate_fmu_file(toy_fmu, duration=1.0, output_interval=0.1, start_values={"kk": 1})
+
+
+def test_an_euler_step_that_does_not_divide_the_output_interval_is_refused(toy_fmu):
+    with pytest.raises(ParameterError, match=r"^output_interval: must be a multiple of the Euler "
+                                             r"step 0\.03 \(step_size\), got 0\.1$"):
+        simulate_fmu_file(toy_fmu, duration=1.0, output_interval=0.1, solver="Euler",
+                          step_size=0.03)
 
 
 def test_unsafe_archive_member_is_reported(tmp_path, toy_fmu):
@@ -133,9 +142,10 @@ def test_unsafe_archive_member_is_reported(tmp_path, toy_fmu):
             dst.writestr(info, src.read(info))
         dst.writestr("../../outside.txt", "x")
     problems = validate_fmu_file(evil)
-    assert problems and "unsafe archive member" in problems[0]
-    with pytest.raises(ParameterError, match="unsafe archive member"):
+    assert problems and f"{evil}: unsafe archive member name '../../outside.txt'" in problems[0]
+    with pytest.raises(ParameterError) as exc:  # the message names the archive and the member
         simulate_fmu_file(evil, duration=1.0, output_interval=0.1)
+    assert str(exc.value) == f"{evil}: unsafe archive member name '../../outside.txt'"
     assert not (tmp_path.parent / "outside.txt").exists()
 
 
