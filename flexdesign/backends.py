@@ -175,6 +175,23 @@ _QUIET_WORKERS = {"distributed.worker.profile.enabled": False,
                   "distributed.admin.system-monitor.interval": "5s"}
 
 
+def _worker_environ() -> dict[str, Any]:
+    """The environment a LocalCluster's nanny gives its workers: Dask's own, single-threaded
+    BLAS/OpenMP kept, without its ``MALLOC_TRIM_THRESHOLD_`` (64 kB).
+
+    With that threshold glibc hands freed heap back to the OS after nearly every run's arrays, and
+    the next run faults it in again: the replayed chunks of a default tune generation (524 chunks
+    on 2 workers) cost the workers 7.5 s of system time with it and 1.8 s without, and the runs'
+    own CPU time 10-15 % more (``benchmarks/tune.py``'s Dask figures; the process pool never set
+    it).
+    """
+    import dask
+
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return environ
+
+
 class DaskBackend(SerialBackend):
     """Chunks on a Dask cluster: a ``LocalCluster`` of ``workers`` single-threaded processes, or
     the existing scheduler at ``address`` (its workers need ``flexdesign`` importable).
@@ -198,7 +215,8 @@ class DaskBackend(SerialBackend):
             # workers need neither (measured with benchmarks/batch.py)
             # no dashboard; the scheduler's HTTP server (health routes) on a free port, not 8787:
             # a second cluster on the machine would warn "Port 8787 is already in use"
-            with dask.config.set(_QUIET_WORKERS):
+            with dask.config.set({**_QUIET_WORKERS,
+                                  "distributed.nanny.pre-spawn-environ": _worker_environ()}):
                 self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
                                             processes=True, dashboard_address=None,
                                             scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})

@@ -1,6 +1,7 @@
 """Batch engine: rows equal simulate(), identical tables on every backend, resume, worker death."""
 
 import math
+import os
 import sys
 from collections import Counter
 from pathlib import Path
@@ -77,6 +78,11 @@ def test_process_pool_and_dask_give_the_serial_table(serial):
                           backend=backend, progress=False)
     assert tables_identical(local.table, serial.table)
     with DaskBackend(workers=2) as backend:
+        # the workers run without Dask's malloc trimming (flexdesign.backends._worker_environ),
+        # with single-threaded BLAS/OpenMP
+        environ = backend.client.run(lambda: (os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+                                              os.environ.get("OMP_NUM_THREADS")))
+        assert set(environ.values()) == {(None, "1")}
         dask = run_batch(BASE, RUNS, options=BatchOptions(duration=DURATION, chunk_size=5),
                          backend=backend, progress=False)
     assert tables_identical(dask.table, serial.table)
