@@ -170,9 +170,15 @@ def _scheduler_address(address: Any) -> str:
     return address
 
 
-#: Dask settings of the LocalCluster's workers (no statistical profiler, a slow system monitor).
+#: Dask settings of a LocalCluster (its scheduler, nannies and workers): no statistical profiler,
+#: and a slow system monitor, event-loop tick (20 ms by default) and memory monitor (100 ms): each
+#: wake-up takes the GIL from the worker's running chunk; at 1 s the replayed chunks of a tune
+#: (524 on 2 workers) cost the workers' other threads 2 s instead of 3 s and the scheduler's
+#: process 3.8 s instead of 5 s (measured with the chunks of ``benchmarks/tune.py``).
 _QUIET_WORKERS = {"distributed.worker.profile.enabled": False,
-                  "distributed.admin.system-monitor.interval": "5s"}
+                  "distributed.admin.system-monitor.interval": "5s",
+                  "distributed.admin.tick.interval": "1s",
+                  "distributed.worker.memory.monitor-interval": "1s"}
 
 
 def _worker_environ() -> dict[str, Any]:

@@ -79,10 +79,13 @@ def test_process_pool_and_dask_give_the_serial_table(serial):
     assert tables_identical(local.table, serial.table)
     with DaskBackend(workers=2) as backend:
         # the workers run without Dask's malloc trimming (flexdesign.backends._worker_environ),
-        # with single-threaded BLAS/OpenMP
-        environ = backend.client.run(lambda: (os.environ.get("MALLOC_TRIM_THRESHOLD_"),
-                                              os.environ.get("OMP_NUM_THREADS")))
-        assert set(environ.values()) == {(None, "1")}
+        # with single-threaded BLAS/OpenMP and the slow event-loop tick
+        def environment():
+            import dask
+            return (os.environ.get("MALLOC_TRIM_THRESHOLD_"), os.environ.get("OMP_NUM_THREADS"),
+                    dask.config.get("distributed.admin.tick.interval"))
+
+        assert set(backend.client.run(environment).values()) == {(None, "1", "1s")}
         dask = run_batch(BASE, RUNS, options=BatchOptions(duration=DURATION, chunk_size=5),
                          backend=backend, progress=False)
     assert tables_identical(dask.table, serial.table)
