@@ -13,13 +13,14 @@ import datetime
 import os
 import platform
 import sys
+import time
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 from flexdesign.files import write_json
 
-__all__ = ["RESULTS", "PACKAGES", "Record", "machine", "versions"]
+__all__ = ["RESULTS", "PACKAGES", "Record", "machine", "versions", "parallel_capacity"]
 
 #: Where the records go (one file per benchmark, overwritten by its next run).
 #: Where records go: ``benchmarks/results``, or ``$FLEXDESIGN_BENCHMARK_RESULTS`` (the tests' short
@@ -62,6 +63,27 @@ def versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "-"
     return out
+
+
+def _spin(n: int) -> float:
+    start = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i
+    return time.perf_counter() - start
+
+
+def parallel_capacity(workers: int, n: int = 10_000_000) -> float:
+    """How many cores the machine gives ``workers`` CPU-bound processes right now (workers x the
+    time of one spinning process / the mean time of ``workers`` spinning at once): on a shared
+    machine a parallel run's speed-up cannot exceed it."""
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(workers) as pool:
+        pool.map(_spin, [1000] * workers)                  # processes started
+        single = pool.apply(_spin, (n,))
+        together = pool.map(_spin, [n] * workers)
+    return workers * single / (sum(together) / len(together))
 
 
 class Record:

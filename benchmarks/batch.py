@@ -7,7 +7,7 @@ simulated and, unless ``--no-linear``, given the linear verdicts of ``flexdesign
 converged`` for the convergence study in N).  The same workload runs on every backend in this one
 run, so the ratios are meaningful on a shared machine; the tables are checked to be identical.
 
-The machine's parallel capacity is measured in the same run (``_parallel_capacity``: CPU-bound
+The machine's parallel capacity is measured in the same run (``_record.parallel_capacity``: CPU-bound
 processes spinning alone and together), since on a shared machine the efficiency cannot exceed it.
 
 Not timed: building and compiling the loops, starting the pool/cluster, and one untimed pass of
@@ -44,7 +44,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _record import Record
+from _record import Record, parallel_capacity
 
 import flexdesign.analysis.check as check
 from flexdesign.analysis.robustness import LinearVerdicts
@@ -77,27 +77,6 @@ def _split(timings) -> dict[str, float]:
     evaluators)."""
     return {c.removeprefix("time_").removesuffix("_s"): float(np.mean(timings.column(c).to_numpy()))
             for c in timings.column_names if c != "run"}
-
-
-def _spin(n: int) -> float:
-    start = time.perf_counter()
-    x = 0
-    for i in range(n):
-        x += i
-    return time.perf_counter() - start
-
-
-def _parallel_capacity(workers: int, n: int = 10_000_000) -> float:
-    """How many cores the machine gives ``workers`` CPU-bound processes right now (workers x the
-    time of one spinning process / the mean time of ``workers`` spinning at once): on a shared
-    machine the efficiency cannot exceed capacity / workers."""
-    import multiprocessing
-
-    with multiprocessing.get_context("spawn").Pool(workers) as pool:
-        pool.map(_spin, [1000] * workers)                  # processes started
-        single = pool.apply(_spin, (n,))
-        together = pool.map(_spin, [n] * workers)
-    return workers * single / float(np.mean(together))
 
 
 def _baselines(rec: Record, base, runs, options, evaluators, serial, n: int, repeat: int) -> None:
@@ -229,7 +208,7 @@ def main() -> None:
         rec.figure("serial_runs_per_s", round(rates["serial"], 2), f"{rates['serial']:.2f}")
         rec.write()
         return
-    capacity = _parallel_capacity(args.workers)
+    capacity = parallel_capacity(args.workers)
     rec.figure("machine_parallel_capacity_cores", round(capacity, 2), f"{capacity:.2f} of "
                f"{args.workers} (CPU-bound spin test, measured now)")
     # where a parallel backend loses against the serial one: runs that are slower inside the

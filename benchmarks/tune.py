@@ -9,6 +9,9 @@ are those of ``examples/tuned_gains.toml``.  The figures (also written to
     <backend>_wall_s: W          wall time of the whole run (search and validation)
     <backend>_speedup: S         serial wall time / this backend's, measured in this run
     <backend>_cpu_s: C           CPU time of the run, the tuner's process and its workers
+    <backend>_cpu_ratio: R       its CPU time / the serial run's
+    machine_parallel_capacity_cores: K   cores the machine gives 2 CPU-bound processes right now
+                                 (``_record.parallel_capacity``): no speed-up can exceed it
     tasks_per_generation: T      tasks a generation is split into with --workers W (median;
                                  min and max in the text): at most T workers can be busy
     tasks_per_generation_16: T   the same split for 16 workers (from the serial run's records)
@@ -32,7 +35,7 @@ import tempfile
 import tomllib
 from pathlib import Path
 
-from _record import Record
+from _record import Record, parallel_capacity
 
 from flexdesign.cli import main as flexdesign
 
@@ -54,6 +57,10 @@ def main(argv: list[str] | None = None) -> int:
     backends = {"serial": [], "dask": ["--workers", str(args.workers)],
                 "processes": ["--workers", str(args.workers), "--backend", "processes"]}
     budget = [] if args.budget is None else ["--budget", str(args.budget)]
+    if not args.records_of:
+        capacity = parallel_capacity(args.workers)
+        rec.figure("machine_parallel_capacity_cores", round(capacity, 2),
+                   f"{capacity:.2f} of {args.workers} (CPU-bound spin test, measured before the runs)")
     with tempfile.TemporaryDirectory(prefix="flexdesign_tune_") as tmp:
         root = args.records_of or args.out or Path(tmp)
         tuned, reports, cpu = {}, {}, {}
@@ -77,6 +84,10 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("dask", "processes"):
         ratio = reports["serial"]["wall_time_s"] / reports[name]["wall_time_s"]
         rec.figure(f"{name}_speedup", round(ratio, 2), f"{ratio:.2f}x serial ({args.workers} workers)")
+        if not args.records_of:
+            rec.figure(f"{name}_cpu_ratio", round(cpu[name] / cpu["serial"], 2),
+                       f"{cpu[name] / cpu['serial']:.2f} (its CPU time / the serial run's: what the "
+                       "workers, their start and the backend's traffic cost beyond the runs)")
     tasks = sorted(g["tasks"] for g in split["processes"])
     rec.figure("tasks_per_generation", tasks[len(tasks) // 2],
                f"{tasks[len(tasks) // 2]} (min {tasks[0]}, max {tasks[-1]}; {args.workers} workers)")
