@@ -747,8 +747,11 @@ def discretise(model: LinearModel, *, delay_samples: int = 1, ideal: bool = Fals
     sampled step (:func:`flexdesign.closedloop.sampled_loop`), on linear values: each signal is the
     matrix of its dependence on the states, ``u`` and the noise, so the order of the blocks, the
     law's update rule and the delay line are the simulation's.  Only the blocks are linear: the
-    plant's is its exact ZOH (the simulation's is RK4 sub-steps of the nonlinear plant), the
-    sensors' and the law's are the Jacobians of the expressions the simulation runs.
+    plant's is its exact ZOH (the simulation's is RK4 sub-steps of the nonlinear plant, which
+    approximate it: their linearisation at the dwell would move the sampled margins of the paper's
+    gains by 0.0017 dB and 0.0011 deg and of ``examples/tuned_gains.toml`` by 0.016 dB, measured
+    with the default sub-steps), the sensors' and the law's are the Jacobians of the expressions
+    the simulation runs.
 
     Parameters
     ----------
