@@ -60,7 +60,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from .backends import DaskBackend, ProcessBackend, SerialBackend, make_backend
-from .cache import LruCache
+from .cache import LruCache, memoize
 from .closedloop import (
     law_state_variables,
     loop_signals,
@@ -334,6 +334,15 @@ def _interned(base: ParameterSet) -> ParameterSet:
     return _BASES.get((fingerprint({"base": base.as_dict(), "name": base.name}),), lambda: base)
 
 
+@memoize("batch.thread_pools", maxsize=1,
+         holds="the process's BLAS/OpenMP thread pools (a threadpoolctl controller): finding them "
+               "scans the loaded libraries, 3 ms a chunk when done per chunk")
+def _thread_pools():
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
 def run_chunk(task: _Task):
     """Evaluate one chunk (the unit of work of every backend): a pyarrow Table incl. timings.
 
@@ -342,11 +351,10 @@ def run_chunk(task: _Task):
     throughput of a serial batch on two cores.
     """
     import pyarrow as pa
-    from threadpoolctl import threadpool_limits
 
     task = replace(task, base=_interned(task.base))
     rows, timings = [], []
-    with threadpool_limits(limits=1):
+    with _thread_pools().limit(limits=1):
         for j, overrides in enumerate(task.overrides):
             row, timing = _evaluate(task, task.start + j, overrides)
             rows.append(row)

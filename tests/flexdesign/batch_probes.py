@@ -41,3 +41,16 @@ class DesignProbe:
     def __call__(self, params, *, design=None):
         design = design or {}
         return {"probe_K_1": design.get("K_1", float("nan")), "probe_keys": len(design)}
+
+
+@dataclass(frozen=True)
+class BlasThreads:
+    """Returns the most threads any loaded BLAS library would use during the run."""
+
+    columns: tuple = (("blas_threads", "int", "1"),)
+
+    def __call__(self, params):
+        from threadpoolctl import threadpool_info
+
+        return {"blas_threads": max(p["num_threads"] for p in threadpool_info()
+                                    if p["user_api"] == "blas")}
