@@ -35,8 +35,8 @@ from flexdesign.inputsignals import FileReference, row_at_sample
 __all__ = ["MAX_TABLE_ROWS", "EmbeddedReference", "embedded_reference", "reference_phrase",
            "sample_expression", "sample_rows"]
 
-#: Most rows of a reference table in an FMU's C: 10 minutes at 1 kHz (sampled: 3 doubles a row,
-#: 14 MB of C source and 14 MB of data in the binary; continuous: 4 to 7 a row).  Beyond it the
+#: Most rows of a reference table in an FMU's C: 200 s at 1 kHz (sampled: 3 doubles a row, 16.7 MB
+#: of C source and a 6.5 MB binary at the limit; continuous: 4 to 7 a row).  Beyond it the
 #: generated source and its compilation grow past what an FMU should ship (measured in
 #: ``docs/inputs.md``).
 MAX_TABLE_ROWS = 200_000
