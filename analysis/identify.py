@@ -92,6 +92,7 @@ from ..defaults import (
     IDENTIFY_MAX_REFINEMENTS,
     IDENTIFY_REGULARISATION,
     IDENTIFY_SETTLED,
+    IDENTIFY_WINDOW_S,
 )
 from ..errors import ParameterError
 from ..params import ParameterSet
@@ -110,6 +111,7 @@ from .identify_model import (
     predicted_errors,
     residuals,
     rest_state,
+    run_chunked,
     sample_function,
     simulate_record,
     start_values,
@@ -339,10 +341,12 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
     th0 = start_values(est)
     x0s = [rest_state(loop, float(r.theta[0])) for r in records]
     key = ("sample", loop.key, symbols)
-    paths = [np.asarray(accumulated(f, len(r), key)(x0, r.u[None, :], th0, p)[0]) for r, x0 in
-             zip(records, x0s, strict=True)]
-    state_scale = np.maximum(np.max([np.abs(x).max(axis=1) for x in paths], axis=0), 1e-6)
-    problem = _build_problem(loop, f, est, records, p, sigma, state_scale, interval,
+    start_cost = _cost(f, key, records, th0, x0s, p, sigma)
+    # phase 1 on each log's first window (the whole log when it is not much longer)
+    window = max(2 * interval, int(round(IDENTIFY_WINDOW_S / loop.period)))
+    heads = [r if len(r) < 2 * window else r.window(0, window) for r in records]
+    state_scale = _state_scale(f, key, heads, x0s, th0, p)
+    problem = _build_problem(loop, f, est, heads, p, sigma, state_scale, interval,
                              max_iterations)
     scale = np.array([k.scale for k in est])
     best = None
@@ -351,7 +355,7 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
     for i, th_start in enumerate(candidates):
         note(f"identify: start {i + 1} of {len(candidates)}")
         nodes = [(_initial_nodes(f, r, x0, th_start, p, interval, key) / state_scale[:, None])
-                 for r, x0 in zip(records, x0s, strict=True)]
+                 for r, x0 in zip(heads, x0s, strict=True)]
         w0 = np.concatenate([th_start / scale] + [n.T.ravel() for n in nodes])
         sol = problem.solver(x0=w0, lbx=problem.lbx, ubx=problem.ubx, lbg=0, ubg=0)
         stats = problem.solver.stats()
@@ -373,13 +377,13 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
         candidates_x0 = [list(x0s)] + ([init] if defect <= IDENTIFY_MAX_DEFECT else [])
         refined_any = False
         for x0_start in candidates_x0:
-            refined = _refine(loop, symbols, est, records, theta_ms, x0_start, p, sigma,
+            refined = _refine(loop, symbols, est, heads, theta_ms, x0_start, p, sigma,
                               state_scale)
             if refined is None:
                 continue
             refined_any = True
             if best is None or refined[0] < best[0]:
-                best = (*refined, stats, float(problem.cost(w0)))
+                best = (*refined, stats)
         if not refined_any:
             statuses[-1] += "; the single-shooting refinement did not converge"
     if best is None:
@@ -387,13 +391,34 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
                                    f"{len(candidates)} start(s) ({'; '.join(statuses)}); nothing "
                                    "was written.  Try more --starts, a start config nearer the "
                                    "arm, or a longer log")
-    cost, theta, init, jac_all, r_all, n_refine, stationary, stats, start_cost = best
+    stats = best[-1]
+    # phase 2 grows the horizon: the single-shooting problem on windows doubling in length up to
+    # the whole logs, each from the last one's keys and initial states
+    n_refine, horizons = best[5], []
+    n, longest = max(len(h) for h in heads), max(len(r) for r in records)
+    while n < longest:
+        n = 2 * n if 2 * n < longest - window // 2 else longest
+        heads = [r if len(r) <= n else r.window(0, n) for r in records]
+        grown = _refine(loop, symbols, est, heads, best[1], best[2], p, sigma, state_scale)
+        if grown is None:
+            raise IdentificationFailed(
+                f"identify: the single-shooting phase did not settle on the first "
+                f"{n * loop.period:g} s of the logs (from the estimate of the first "
+                f"{horizons[-1] if horizons else window * loop.period:g} s; multiple shooting: "
+                f"{'; '.join(statuses)}); nothing was written.  Try a start config nearer the "
+                "arm or a shorter log")
+        horizons.append(n * loop.period)
+        n_refine += grown[5]
+        best = (*grown, stats)
+    cost, theta, init, jac_all, r_all, _, stationary, _ = best
     variance = float(r_all @ r_all) / max(r_all.size - len(est), 1)
     se, corr, sv = covariance(est, jac_all, len(est), residual=r_all,
                                cluster_rows=2 * max(1, int(round(IDENTIFY_CLUSTER_S
                                                                  / loop.period))))
     with np.errstate(invalid="ignore"):  # an infinite error stays infinite
         se_white = covariance(est, jac_all, len(est))[0] * math.sqrt(variance)
+    grown_text = (f" on the first {window * loop.period:g} s, then grown to "
+                  + ", ".join(f"{h:g}" for h in horizons) + " s" if horizons else "")
     return Identification(
         keys=est, estimate=theta, standard_error=se, correlation=corr, singular_values=sv,
         unidentifiable=unidentifiable_keys(est, theta, se, corr), cost=cost, start_cost=start_cost,
@@ -401,10 +426,31 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
         iterations=int(stats["iter_count"]) + n_refine, starts=len(candidates),
         wall_time_s=time.perf_counter() - begin, initial_states=tuple(init),
         status=(f"multiple shooting: {stats['return_status']} after {stats['iter_count']} "
-                f"iterations; single shooting: "
+                f"iterations; single shooting{grown_text}: "
                 + ("converged" if stationary else "settled at a kink of the cost, not at a "
                    "stationary point") + f" after {n_refine} evaluations"),
         noise=sigma, standard_error_white=se_white, stationary=stationary)
+
+
+def _cost(f: ca.Function, key: tuple, records: Sequence[RigLog], th: np.ndarray,
+          init: Sequence[np.ndarray], p: np.ndarray, sigma: np.ndarray) -> float:
+    """The weighted least-squares cost 1/2 sum r^2 of the logs by single shooting (no
+    sensitivities)."""
+    total = 0.0
+    for rec, x0 in zip(records, init, strict=True):
+        ys = run_chunked(f, key, x0, rec.u, th, p)[1]
+        r = (ys - np.vstack([rec.theta, rec.gauge])) / sigma[:, None]
+        total += 0.5 * float(np.sum(r * r))
+    return total
+
+
+def _state_scale(f: ca.Function, key: tuple, records: Sequence[RigLog],
+                 init: Sequence[np.ndarray], th: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Each state's largest magnitude on the start model's path over the logs (the scale of
+    the multiple-shooting nodes)."""
+    peaks = [np.abs(np.asarray(accumulated(f, len(r), key)(x0, r.u[None, :], th, p)[0])).max(
+        axis=1) for r, x0 in zip(records, init, strict=True)]
+    return np.maximum(np.max(peaks, axis=0), 1e-6)
 
 
 #: Evaluations over which the refinement's cost must have settled when it runs out of them.

@@ -7,7 +7,8 @@
   and read by its :attr:`~flexdesign.closedloop.SampledParts.measure` (hub angle, gauge); compiled
   with a Jacobian that has no columns for the fixed parameters.
 - Its sensitivities over a record (:func:`sensitivities`): the readings and their derivatives with
-  respect to the keys and the initial state, by forward propagation in one compiled pass.
+  respect to the keys and the initial state, by forward propagation in compiled passes over
+  chunks of the record (:func:`run_chunked`: one compiled length serves every log length).
 - The weights (:func:`noise_levels`) and the covariance of the keys (:func:`covariance`): the
   inverse Fisher information, or the cluster-robust (sandwich) covariance, the scaled singular
   values, the keys the data cannot determine (:func:`unidentifiable_keys`), and the predicted
@@ -36,7 +37,8 @@ from ..schema import did_you_mean
 
 __all__ = [
     "ESTIMABLE_SECTIONS", "GAUGE_OFFSET", "EstimatedKey", "estimation_keys", "noise_levels",
-    "sample_function", "sensitivity_function", "accumulated", "trajectory_function",
+    "sample_function", "sensitivity_function", "accumulated", "chunk_pass", "run_chunked",
+    "trajectory_function",
     "start_values", "rest_state", "check_record", "simulate_record", "sensitivities",
     "stack_sensitivities", "covariance", "unidentifiable_keys", "residuals",
     "predicted_errors", "synthetic_log",
@@ -236,14 +238,35 @@ def accumulated(f: ca.Function, n: int, key: tuple) -> ca.Function:
     return _ACCUMULATED.get((*key, n), lambda: f.mapaccum(f"{f.name()}_acc{n}", n))
 
 
-def readings_pass(g: ca.Function, n: int, key: tuple) -> ca.Function:
-    """``(xS0, U, theta, p) -> [y; dy] (each sample)``: ``g`` over ``n`` samples, its readings
-    only (the accumulated states and sensitivities stay inside: 144 numbers a sample)."""
+#: Samples per call of an accumulated Function in :func:`run_chunked`: one Function of this length
+#: serves every log and window length (building one costs ~0.1 s per 1000 samples).
+CHUNK = 1000
+
+
+def chunk_pass(f: ca.Function, n: int, key: tuple) -> ca.Function:
+    """``(x0, U (1 x n), theta, p) -> (x_n, Y)``: ``f`` over ``n`` samples, its last state and
+    every sample's output (the states in between stay inside: for the sensitivity pass 144
+    numbers a sample)."""
     def build() -> ca.Function:
-        acc = accumulated(g, n, key)
+        acc = accumulated(f, n, key)
         args = [ca.MX.sym(acc.name_in(i), acc.sparsity_in(i)) for i in range(acc.n_in())]
-        return ca.Function(f"{g.name()}_readings{n}", args, [acc(*args)[1]])
-    return _ACCUMULATED.get(("readings", *key, n), build)
+        xs, ys = acc(*args)
+        return ca.Function(f"{f.name()}_pass{n}", args, [xs[:, -1], ys])
+    return _ACCUMULATED.get(("pass", *key, n), build)
+
+
+def run_chunked(f: ca.Function, key: tuple, x0: np.ndarray, u: np.ndarray, th: np.ndarray,
+                p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``f`` (``key`` names it) from ``x0`` over the voltages ``u`` in chunks of :data:`CHUNK`
+    samples, the state carried between: (the state after the last sample, the outputs with one
+    column a sample)."""
+    x, outs = np.asarray(x0, dtype=float), []
+    for a in range(0, u.size, CHUNK):
+        b = min(a + CHUNK, u.size)
+        x_end, ys = chunk_pass(f, b - a, key)(x, u[None, a:b], th, p)
+        x = np.asarray(x_end).ravel()
+        outs.append(np.asarray(ys))
+    return x, np.hstack(outs)
 
 
 def trajectory_function(f: ca.Function, n: int) -> ca.Function:
@@ -289,9 +312,9 @@ def simulate_record(params: ParameterSet, record: RigLog, *,
     ``x0`` (default: at rest at the first measured angle)."""
     loop = sampled_loop(params, ideal=True)
     x0 = rest_state(loop, float(record.theta[0])) if x0 is None else np.asarray(x0, float)
-    sim = accumulated(sample_function(loop, ()), len(record), ("sample", loop.key, ()))
-    _, ys = sim(x0, record.u[None, :], np.zeros(0), loop.parameter_vector(params))
-    return np.asarray(ys)
+    _, ys = run_chunked(sample_function(loop, ()), ("sample", loop.key, ()), x0, record.u,
+                        np.zeros(0), loop.parameter_vector(params))
+    return ys
 
 
 def synthetic_log(params: ParameterSet, t: np.ndarray, u: np.ndarray, *, seed: int = 0,
@@ -318,8 +341,7 @@ def sensitivities(loop: SampledLoop, symbols: tuple[str, ...], rec: RigLog, x0: 
     g = sensitivity_function(loop, symbols)
     nx, nt, n = loop.n_plant, len(symbols), len(rec)
     start = np.concatenate([x0, np.hstack([np.zeros((nx, nt)), np.eye(nx)]).T.ravel()])
-    out = np.asarray(readings_pass(g, n, ("sensitivity", loop.key, symbols))(
-        start, rec.u[None, :], th, p))
+    _, out = run_chunked(g, ("sensitivity", loop.key, symbols), start, rec.u, th, p)
     ys = out[:2]
     dy = out[2:].reshape(nt + nx, 2, n)   # vec of the 2 x (nt + nx) matrix, column-major
     return ys, dy.transpose(2, 1, 0).reshape(2 * n, nt + nx)

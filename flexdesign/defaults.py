@@ -27,6 +27,7 @@ __all__ = [
     "UNCERTAINTY_RUNS",
     "UNCERTAINTY_SEED",
     "IDENTIFY_INTERVAL_S",
+    "IDENTIFY_WINDOW_S",
     "IDENTIFY_REGULARISATION",
     "IDENTIFY_MAX_ITERATIONS",
     "IDENTIFY_MAX_RELATIVE_ERROR",
@@ -99,6 +100,11 @@ UNCERTAINTY_SEED = 0
 #: enough that an error in the parameters cannot carry the model far from the measured path within
 #: one, long enough that the nodes stay few (1200 for a minute's log).
 IDENTIFY_INTERVAL_S = 0.05
+#: Length of each log's first window, s, that the identification's multiple-shooting phase fits
+#: (flexdesign.analysis.identify): the single-shooting phase then doubles the horizon from it up
+#: to the whole log.  Short enough that an open-loop hub's drift cannot carry the estimate into
+#: another stick-slip basin before the data pin it, long enough for several stick events.
+IDENTIFY_WINDOW_S = 3.0
 #: Levenberg-Marquardt term added to the Gauss-Newton Hessian (per unit of the mean squared
 #: weighted residual), which bounds the steps in directions the data do not see.
 IDENTIFY_REGULARISATION = 1e-6
