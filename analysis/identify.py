@@ -78,7 +78,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -91,8 +91,9 @@ from ..defaults import (
     IDENTIFY_MAX_ITERATIONS,
     IDENTIFY_MAX_REFINEMENTS,
     IDENTIFY_REGULARISATION,
+    IDENTIFY_SCREEN_S,
     IDENTIFY_SETTLED,
-    IDENTIFY_WINDOW_S,
+    IDENTIFY_WINDOWS_S,
 )
 from ..errors import ParameterError
 from ..params import ParameterSet
@@ -100,6 +101,7 @@ from ..progress import note
 from ..rig import RigLog
 from .errors import IdentificationFailed
 from .identify_model import (
+    CHUNK,
     ESTIMABLE_SECTIONS,
     GAUGE_OFFSET,
     EstimatedKey,
@@ -342,94 +344,174 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
     x0s = [rest_state(loop, float(r.theta[0])) for r in records]
     key = ("sample", loop.key, symbols)
     start_cost = _cost(f, key, records, th0, x0s, p, sigma)
-    # phase 1 on each log's first window (the whole log when it is not much longer)
-    window = max(2 * interval, int(round(IDENTIFY_WINDOW_S / loop.period)))
-    heads = [r if len(r) < 2 * window else r.window(0, window) for r in records]
-    state_scale = _state_scale(f, key, heads, x0s, th0, p)
-    problem = _build_problem(loop, f, est, heads, p, sigma, state_scale, interval,
-                             max_iterations)
-    scale = np.array([k.scale for k in est])
-    best = None
     candidates = _starts(est, max(1, int(starts)), seed)
-    statuses = []
-    for i, th_start in enumerate(candidates):
-        note(f"identify: start {i + 1} of {len(candidates)}")
-        nodes = [(_initial_nodes(f, r, x0, th_start, p, interval, key) / state_scale[:, None])
-                 for r, x0 in zip(heads, x0s, strict=True)]
-        w0 = np.concatenate([th_start / scale] + [n.T.ravel() for n in nodes])
-        sol = problem.solver(x0=w0, lbx=problem.lbx, ubx=problem.ubx, lbg=0, ubg=0)
-        stats = problem.solver.stats()
-        w = np.asarray(sol["x"]).ravel()
-        defect = float(np.max(np.abs(np.asarray(sol["g"])), initial=0.0))
-        statuses.append(f"{stats['return_status']}, largest defect {defect:.2g}")
-        if not np.all(np.isfinite(w)):
+    longest = max(len(r) for r in records)
+    screen = min(longest, int(round(IDENTIFY_SCREEN_S / loop.period)))
+    fit = _Fit(loop, f, key, est, records, p, sigma, interval, max_iterations)
+    # phase 1 on each log's first window, for each window length (the whole logs when they are
+    # not much longer); each grown to the screening horizon, where the lowest cost is kept
+    paths, statuses, seen = [], [], set()
+    for window_s in IDENTIFY_WINDOWS_S:
+        window = max(2 * interval, int(round(window_s / loop.period)))
+        heads = [r if len(r) < 2 * window else r.window(0, window) for r in records]
+        if (lengths := tuple(map(len, heads))) in seen:
             continue
-        # the keys where multiple shooting left them (inside their bounds), even with the
-        # intervals not yet joined (a model that misses part of the arm joins them last)
-        theta_ms = np.clip(w[:len(est)] * scale, [k.lower for k in est], [k.upper for k in est])
-        init, off = [], len(est)
-        for m in problem.node_counts:
-            init.append(w[off:off + loop.n_plant] * state_scale)
-            off += m * loop.n_plant
-        # the logs from their first nodes (when the intervals are nearly joined), and from rest
-        # at their first angles (where a rig's log starts): both refined, the lower cost kept
-        # (stick-slip makes local minima that a start in the initial state alone decides)
-        candidates_x0 = [list(x0s)] + ([init] if defect <= IDENTIFY_MAX_DEFECT else [])
-        refined_any = False
-        for x0_start in candidates_x0:
-            refined = _refine(loop, symbols, est, heads, theta_ms, x0_start, p, sigma,
-                              state_scale)
-            if refined is None:
-                continue
-            refined_any = True
-            if best is None or refined[0] < best[0]:
-                best = (*refined, stats)
-        if not refined_any:
-            statuses[-1] += "; the single-shooting refinement did not converge"
-    if best is None:
+        seen.add(lengths)
+        first = fit.first_window(heads, x0s, candidates, statuses)
+        if first is None:
+            continue
+        path = fit.grow(first, max(lengths), window, screen)
+        if isinstance(path, str):
+            statuses.append(path)
+            continue
+        paths.append(path)
+    if not paths:
         raise IdentificationFailed(f"identify: the solver did not converge from any of "
                                    f"{len(candidates)} start(s) ({'; '.join(statuses)}); nothing "
                                    "was written.  Try more --starts, a start config nearer the "
                                    "arm, or a longer log")
-    stats = best[-1]
-    # phase 2 grows the horizon: the single-shooting problem on windows doubling in length up to
-    # the whole logs, each from the last one's keys and initial states
-    n_refine, horizons = best[5], []
-    n, longest = max(len(h) for h in heads), max(len(r) for r in records)
-    while n < longest:
-        n = 2 * n if 2 * n < longest - window // 2 else longest
-        heads = [r if len(r) <= n else r.window(0, n) for r in records]
-        grown = _refine(loop, symbols, est, heads, best[1], best[2], p, sigma, state_scale)
-        if grown is None:
-            raise IdentificationFailed(
-                f"identify: the single-shooting phase did not settle on the first "
-                f"{n * loop.period:g} s of the logs (from the estimate of the first "
-                f"{horizons[-1] if horizons else window * loop.period:g} s; multiple shooting: "
-                f"{'; '.join(statuses)}); nothing was written.  Try a start config nearer the "
-                "arm or a shorter log")
-        horizons.append(n * loop.period)
-        n_refine += grown[5]
-        best = (*grown, stats)
-    cost, theta, init, jac_all, r_all, _, stationary, _ = best
+    best = min(paths, key=lambda path: path.cost)
+    if screen < longest:  # phase 2 to the whole logs, from the screened estimate
+        best = fit.grow(best, screen, best.window, longest)
+        if isinstance(best, str):
+            raise IdentificationFailed(f"identify: {best} (multiple shooting: "
+                                       f"{'; '.join(statuses)}); nothing was written.  Try a "
+                                       "start config nearer the arm or a shorter log")
+    theta, init, jac_all, r_all = best.theta, best.init, best.jac, best.residual
     variance = float(r_all @ r_all) / max(r_all.size - len(est), 1)
     se, corr, sv = covariance(est, jac_all, len(est), residual=r_all,
                                cluster_rows=2 * max(1, int(round(IDENTIFY_CLUSTER_S
                                                                  / loop.period))))
     with np.errstate(invalid="ignore"):  # an infinite error stays infinite
         se_white = covariance(est, jac_all, len(est))[0] * math.sqrt(variance)
-    grown_text = (f" on the first {window * loop.period:g} s, then grown to "
-                  + ", ".join(f"{h:g}" for h in horizons) + " s" if horizons else "")
+    grown_text = (f" on the first {best.window * loop.period:g} s, then grown to "
+                  + ", ".join(f"{h * loop.period:g}" for h in best.horizons) + " s"
+                  if best.horizons else "")
+    screened = (f"; the lowest of {len(paths)} window lengths' fits at "
+                f"{screen * loop.period:g} s kept" if len(paths) > 1 else "")
+    stats = best.stats
     return Identification(
         keys=est, estimate=theta, standard_error=se, correlation=corr, singular_values=sv,
-        unidentifiable=unidentifiable_keys(est, theta, se, corr), cost=cost, start_cost=start_cost,
-        variance_factor=variance, samples=sum(len(r) for r in records),
-        iterations=int(stats["iter_count"]) + n_refine, starts=len(candidates),
+        unidentifiable=unidentifiable_keys(est, theta, se, corr), cost=best.cost,
+        start_cost=start_cost, variance_factor=variance, samples=sum(len(r) for r in records),
+        iterations=int(stats["iter_count"]) + best.evaluations, starts=len(candidates),
         wall_time_s=time.perf_counter() - begin, initial_states=tuple(init),
         status=(f"multiple shooting: {stats['return_status']} after {stats['iter_count']} "
                 f"iterations; single shooting{grown_text}: "
-                + ("converged" if stationary else "settled at a kink of the cost, not at a "
-                   "stationary point") + f" after {n_refine} evaluations"),
-        noise=sigma, standard_error_white=se_white, stationary=stationary)
+                + ("converged" if best.stationary else "settled at a kink of the cost, not at a "
+                   "stationary point") + f" after {best.evaluations} evaluations{screened}"),
+        noise=sigma, standard_error_white=se_white, stationary=best.stationary)
+
+
+@dataclass(frozen=True)
+class _Path:
+    """One fit of the logs' first ``horizon`` samples: the single-shooting phase's result."""
+
+    cost: float
+    theta: np.ndarray
+    init: list[np.ndarray]
+    jac: np.ndarray
+    residual: np.ndarray
+    evaluations: int
+    stationary: bool
+    stats: dict
+    window: int
+    horizons: tuple[int, ...] = ()
+
+
+@dataclass
+class _Fit:
+    """What the phases of one :func:`identify` share."""
+
+    loop: SampledLoop
+    f: ca.Function
+    key: tuple
+    est: tuple[EstimatedKey, ...]
+    records: Sequence[RigLog]
+    p: np.ndarray
+    sigma: np.ndarray
+    interval: int
+    max_iterations: int
+    state_scale: np.ndarray | None = None
+
+    def first_window(self, heads: Sequence[RigLog], x0s: Sequence[np.ndarray],
+                     candidates: Sequence[np.ndarray], statuses: list[str]) -> _Path | None:
+        """Phase 1 on ``heads``: multiple shooting from each start, then single shooting from
+        its first nodes and from rest; the lowest cost, or None (``statuses`` says why)."""
+        loop, est, interval, f, p = self.loop, self.est, self.interval, self.f, self.p
+        symbols = tuple(k.symbol for k in est)
+        scale_x = _state_scale(f, self.key, heads, x0s, candidates[0], p)
+        if self.state_scale is None:
+            self.state_scale = scale_x
+        problem = _build_problem(loop, f, est, heads, p, self.sigma, scale_x, interval,
+                                 self.max_iterations)
+        scale = np.array([k.scale for k in est])
+        best = None
+        final = all(len(h) == len(r) for h, r in zip(heads, self.records, strict=True))
+        for i, th_start in enumerate(candidates):
+            note(f"identify: start {i + 1} of {len(candidates)} on the first "
+                 f"{len(heads[0]) * loop.period:g} s")
+            nodes = [(_initial_nodes(f, r, x0, th_start, p, interval, self.key)
+                      / scale_x[:, None]) for r, x0 in zip(heads, x0s, strict=True)]
+            w0 = np.concatenate([th_start / scale] + [n.T.ravel() for n in nodes])
+            sol = problem.solver(x0=w0, lbx=problem.lbx, ubx=problem.ubx, lbg=0, ubg=0)
+            stats = problem.solver.stats()
+            w = np.asarray(sol["x"]).ravel()
+            defect = float(np.max(np.abs(np.asarray(sol["g"])), initial=0.0))
+            statuses.append(f"{stats['return_status']} on the first "
+                            f"{len(heads[0]) * loop.period:g} s, largest defect {defect:.2g}")
+            if not np.all(np.isfinite(w)):
+                continue
+            # the keys where multiple shooting left them (inside their bounds), even with the
+            # intervals not yet joined (a model that misses part of the arm joins them last)
+            theta_ms = np.clip(w[:len(est)] * scale, [k.lower for k in est],
+                               [k.upper for k in est])
+            init, off = [], len(est)
+            for m in problem.node_counts:
+                init.append(w[off:off + loop.n_plant] * scale_x)
+                off += m * loop.n_plant
+            # the logs from their first nodes (when the intervals are nearly joined), and from
+            # rest at their first angles (where a rig's log starts): both refined, the lower
+            # cost kept (stick-slip makes local minima that a start in the initial state alone
+            # decides)
+            candidates_x0 = [list(x0s)] + ([init] if defect <= IDENTIFY_MAX_DEFECT else [])
+            refined_any = False
+            for x0_start in candidates_x0:
+                refined = _refine(loop, symbols, est, heads, theta_ms, x0_start, p, self.sigma,
+                                  self.state_scale, final=final)
+                if refined is None:
+                    continue
+                refined_any = True
+                if best is None or refined[0] < best.cost:
+                    best = _Path(*refined, stats=stats, window=max(map(len, heads)))
+            if not refined_any:
+                statuses[-1] += "; the single-shooting refinement did not converge"
+        return best
+
+    def grow(self, path: _Path, n: int, window: int, target: int) -> _Path | str:
+        """The single-shooting problem on the logs' first samples, the horizon ``n`` grown by
+        ``_GROWTH`` each step up to ``target``, each step from the last one's keys and initial
+        states; the last fit, or why it failed."""
+        loop = self.loop
+        symbols = tuple(k.symbol for k in self.est)
+        evaluations, horizons = path.evaluations, list(path.horizons)
+        while n < target:
+            step = CHUNK * int(round(_GROWTH * n / CHUNK))  # whole chunks: no new lengths
+            last, n = n, (step if step < target - window // 2 else target)
+            heads = [r if len(r) <= n else r.window(0, n) for r in self.records]
+            final = n >= max(len(r) for r in self.records)
+            grown = _refine(loop, symbols, self.est, heads, path.theta, path.init, self.p,
+                            self.sigma, self.state_scale, final=final)
+            if grown is None:
+                return (f"the single-shooting phase did not settle on the first "
+                        f"{n * loop.period:g} s of the logs (from the estimate of the first "
+                        f"{last * loop.period:g} s)")
+            horizons.append(n)
+            evaluations += grown[5]
+            path = _Path(*grown, stats=path.stats, window=path.window,
+                         horizons=tuple(horizons))
+            path = replace(path, evaluations=evaluations)
+        return path
 
 
 def _cost(f: ca.Function, key: tuple, records: Sequence[RigLog], th: np.ndarray,
@@ -453,6 +535,13 @@ def _state_scale(f: ca.Function, key: tuple, records: Sequence[RigLog],
     return np.maximum(np.max(peaks, axis=0), 1e-6)
 
 
+#: Factor by which the single-shooting phase grows its horizon.
+_GROWTH = math.sqrt(2.0)
+#: Relative cost change at which a fit short of the whole logs ends (1e-6 of a cost of 10^4 is
+#: 0.01, a fifth of IDENTIFY_SETTLED), its trust-region steps solved by LSMR (SciPy's iterative
+#: solver: no SVD of the sensitivities each iteration); only the fit of the whole logs is solved
+#: to the end with exact steps (LSMR's steps end it a few cost units higher, measured).
+_STEP_FTOL = 1e-6
 #: Evaluations over which the refinement's cost must have settled when it runs out of them.
 _SETTLE = 8
 
@@ -477,7 +566,7 @@ def _drive_of(params: ParameterSet, records: Sequence[RigLog],
 
 def _refine(loop: SampledLoop, symbols: tuple[str, ...], keys: Sequence[EstimatedKey],
             records: Sequence[RigLog], theta: np.ndarray, init: Sequence[np.ndarray],
-            p: np.ndarray, sigma: np.ndarray, state_scale: np.ndarray):
+            p: np.ndarray, sigma: np.ndarray, state_scale: np.ndarray, *, final: bool = True):
     """Phase two: the single-shooting least-squares problem in the keys and the logs' initial
     states, from the multiple-shooting solution (SciPy's trust-region reflective method with the
     model's exact sensitivities).  Multiple shooting brings the estimate near the optimum however
@@ -514,7 +603,9 @@ def _refine(loop: SampledLoop, symbols: tuple[str, ...], keys: Sequence[Estimate
     # vanishes at the optimum: the refinement ends when its steps or its gains become negligible
     try:
         sol = least_squares(lambda z: evaluate(z)[0], z0, jac=lambda z: evaluate(z)[1] * col,
-                            bounds=(lower, upper), method="trf", x_scale="jac", ftol=1e-9,
+                            bounds=(lower, upper), method="trf", x_scale="jac",
+                            ftol=1e-9 if final else _STEP_FTOL,
+                            tr_solver="exact" if final else "lsmr",
                             xtol=1e-8, gtol=1e-12, max_nfev=IDENTIFY_MAX_REFINEMENTS)
     except (ValueError, np.linalg.LinAlgError):
         return None

@@ -229,7 +229,7 @@ def sensitivity_function(loop: SampledLoop, symbols: tuple[str, ...]) -> ca.Func
 
 
 _ACCUMULATED: LruCache[ca.Function] = LruCache(
-    "identify.accumulated", maxsize=16,
+    "identify.accumulated", maxsize=32,
     holds="a sample Function accumulated over n samples (building one costs ~1 s per 10^4)")
 
 

@@ -27,7 +27,8 @@ __all__ = [
     "UNCERTAINTY_RUNS",
     "UNCERTAINTY_SEED",
     "IDENTIFY_INTERVAL_S",
-    "IDENTIFY_WINDOW_S",
+    "IDENTIFY_WINDOWS_S",
+    "IDENTIFY_SCREEN_S",
     "IDENTIFY_REGULARISATION",
     "IDENTIFY_MAX_ITERATIONS",
     "IDENTIFY_MAX_RELATIVE_ERROR",
@@ -100,11 +101,16 @@ UNCERTAINTY_SEED = 0
 #: enough that an error in the parameters cannot carry the model far from the measured path within
 #: one, long enough that the nodes stay few (1200 for a minute's log).
 IDENTIFY_INTERVAL_S = 0.05
-#: Length of each log's first window, s, that the identification's multiple-shooting phase fits
-#: (flexdesign.analysis.identify): the single-shooting phase then doubles the horizon from it up
-#: to the whole log.  Short enough that an open-loop hub's drift cannot carry the estimate into
-#: another stick-slip basin before the data pin it, long enough for several stick events.
-IDENTIFY_WINDOW_S = 3.0
+#: Lengths of each log's first window, s, that the identification's multiple-shooting phase fits
+#: (flexdesign.analysis.identify), one fit each: the single-shooting phase then grows the horizon
+#: from each by a factor sqrt(2) a step, each step from the last one's estimate.  Short enough
+#: that an open-loop hub's drift cannot carry the estimate into another stick-slip basin before
+#: the data pin it, long enough for several stick events; two lengths, because a fit that one
+#: window leads into a local minimum the other rarely does (benchmarks/identify.py).
+IDENTIFY_WINDOWS_S = (3.0, 4.0)
+#: Horizon, s, at which the fits from the windows are compared (the lowest cost kept, and grown
+#: alone to the whole log): screening costs two short fits, not two fits of the whole log.
+IDENTIFY_SCREEN_S = 12.0
 #: Levenberg-Marquardt term added to the Gauss-Newton Hessian (per unit of the mean squared
 #: weighted residual), which bounds the steps in directions the data do not see.
 IDENTIFY_REGULARISATION = 1e-6
