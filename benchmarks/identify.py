@@ -54,9 +54,11 @@ from flexdesign.analysis.errors import IdentificationFailed  # noqa: E402
 from flexdesign.analysis.identify import (  # noqa: E402
     Identification,
     identify,
+    noise_levels,
     simulate_record,
     synthetic_log,
 )
+from flexdesign.closedloop import sampled_loop  # noqa: E402
 from flexdesign.params import ParameterSet, key_value, load_preset  # noqa: E402
 from flexdesign.rig import RigLog  # noqa: E402
 
@@ -212,26 +214,29 @@ def profile(rec: Record, duration: float) -> None:
             rows.append((ct, nc, name if mine and name else f"{Path(func[0]).name}:{func[2]}"))
     for ct, nc, name in sorted(rows, reverse=True)[:6]:
         rec.row([name, str(nc), f"{ct:.2f}", f"{ct / total:.0%}"])
-    named = {name.split(":")[-1]: ct for ct, _, name in rows}
-    refine, build_s = named.get("_refine", 0.0), sum(built)
-    solver = problems[0].solver
-    ipopt = solver.wall_s
-    st = solver.stats()
+    refine = sum(v[3] for k, v in stats.items()
+                 if k[2] == "_refine" and k[0].endswith("identify.py"))
+    build_s = sum(built)
+    ipopt = sum(pr.solver.wall_s for pr in problems)
+    sts = [pr.solver.stats() for pr in problems]
+    iters = sum(st["iter_count"] for st in sts)
     rec.figure("profile_ipopt_share", round(ipopt / total, 3),
-               f"{ipopt / total:.0%} multiple shooting (the IPOPT solve: {ipopt:.2f} s, "
-               f"{st['iter_count']} iterations, {st['return_status']}) + {build_s / total:.0%} "
-               f"building its NLP ({build_s:.2f} s)")
+               f"{ipopt / total:.0%} multiple shooting (the IPOPT solves of {len(problems)} first "
+               f"windows: {ipopt:.2f} s, {iters} iterations, "
+               f"{', '.join(st['return_status'] for st in sts)}) + {build_s / total:.0%} "
+               f"building their NLPs ({build_s:.2f} s)")
     rec.figure("profile_least_squares_share", round(refine / total, 3),
                f"{refine / total:.0%} single shooting (scipy least_squares with the "
-               f"sensitivities, _refine: {refine:.2f} s, "
-               f"{fit.iterations - st['iter_count']} evaluations)")
-    rec.table(["IPOPT callback", "calls", "wall [s]", "share of the solve"],
-              title="the IPOPT solve of the profiled call")
+               f"sensitivities, _refine, every window and horizon: {refine:.2f} s; the kept "
+               f"fit's {fit.iterations} iterations and evaluations)")
+    rec.table(["IPOPT callback", "calls", "wall [s]", "share of the solves"],
+              title="the IPOPT solves of the profiled call (all first windows)")
     spent = 0.0
     for name in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l"):
-        wall = float(st.get(f"t_wall_{name}", 0.0))
+        wall = sum(float(st.get(f"t_wall_{name}", 0.0)) for st in sts)
         spent += wall
-        rec.row([name, str(st.get(f"n_call_{name}", 0)), f"{wall:.2f}", f"{wall / ipopt:.0%}"])
+        calls = sum(int(st.get(f"n_call_{name}", 0)) for st in sts)
+        rec.row([name, str(calls), f"{wall:.2f}", f"{wall / ipopt:.0%}"])
     rec.row(["IPOPT itself (the KKT systems' factorisations, the line search)", "",
              f"{ipopt - spent:.2f}", f"{(ipopt - spent) / ipopt:.0%}"])
 
@@ -291,27 +296,45 @@ def growth(rec: Record, lengths: Sequence[float], key_counts: Sequence[int],
                    "the key set, so this is indicative)")
 
 
+def _truth_cost(log: RigLog) -> float:
+    """The weighted cost 1/2 sum r^2 of the truth from its initial state (at rest at 0): what a
+    fit that found the truth's basin ends at or below."""
+    ys = simulate_record(TRUTH, log, x0=np.zeros(sampled_loop(TRUTH, ideal=True).n_plant))
+    r = (ys - np.vstack([log.theta, log.gauge])) / noise_levels(START)[:, None]
+    return 0.5 * float(np.sum(r * r))
+
+
 def coverage(rec: Record, seeds: int, duration: float) -> None:
     """Item 7: coverage of the 95 % intervals over ``seeds`` logs, both standard errors."""
     truth = np.array([key_value(TRUTH, k) for k in SIX])
     z_robust, z_white, failed = [], [], []
-    rec.table(["seed", "wall [s]", *(f"z {k}" for k in SIX)],
-              title=f"z = (estimate - truth) / standard_error per seed ({duration:g} s logs)")
+    rec.table(["seed", "wall [s]", "cost - truth's cost", *(f"z {k}" for k in SIX)],
+              title=f"z = (estimate - truth) / standard_error per seed ({duration:g} s logs); "
+                    "the fit's cost minus the cost of the truth from its initial state (above "
+                    "0: the optimiser missed the truth's basin)")
+    above = []
     for seed in range(seeds):
         log = rig(duration, seed)
+        truth_cost = _truth_cost(log)
         begin = time.perf_counter()
         try:
             fit = identify(START, [log], list(SIX))
         except IdentificationFailed as exc:
             failed.append(seed)
             rec.row([str(seed), f"{time.perf_counter() - begin:.1f}",
-                     f"IdentificationFailed: {exc}", *[""] * (len(SIX) - 1)])
+                     f"IdentificationFailed: {exc}", *[""] * len(SIX)])
             continue
         z = (fit.estimate - truth) / fit.standard_error
         z_robust.append(z)
         z_white.append((fit.estimate - truth) / fit.standard_error_white)
-        rec.row([str(seed), f"{time.perf_counter() - begin:.1f}", *(f"{v:+.2f}" for v in z)])
+        if fit.cost > truth_cost:
+            above.append(seed)
+        rec.row([str(seed), f"{time.perf_counter() - begin:.1f}", f"{fit.cost - truth_cost:+.1f}",
+                 *(f"{v:+.2f}" for v in z)])
     done = len(z_robust)
+    rec.figure("coverage_above_truth_cost", len(above),
+               f"{len(above)} of {done} fits end above the truth's cost"
+               + (f" (seeds {above})" if above else ""))
     rec.figure("coverage_seeds", done, f"{done} of {seeds} seeds fitted ({duration:g} s logs); "
                + (f"IdentificationFailed for seeds {failed}" if failed else "no failure"))
     if not done:
