@@ -20,26 +20,43 @@ Weighted least squares, the maximum-likelihood estimate under white Gaussian sen
 
 with s_theta = Delta / sqrt(12) (the encoder's quantum Delta as uniform noise) and
 s_w^2 = s_n^2 + q^2 / 12 (the gauge's noise ``sensors.strain_noise_std`` and its A/D step q).
-It is solved in two phases.
+It is solved in two phases, on a horizon that grows.
 
-1. **Multiple shooting** (Bock): each log is cut into intervals of
-   :data:`~flexdesign.defaults.IDENTIFY_INTERVAL_S`; the state at the start of each interval is a
-   decision variable and continuity between intervals an equality constraint, so an error in the
-   parameters cannot accumulate over the whole record (an open-loop hub drifts) and the start
-   needs only be near the measured path (the nodes start on the start model's path with the
-   measured angle).  IPOPT (through ``casadi.nlpsol``) solves it with a **Gauss-Newton** Hessian
-   J^T J of the residuals (passed as ``hess_lag``; it needs first derivatives only) plus a small
-   Levenberg-Marquardt term :data:`~flexdesign.defaults.IDENTIFY_REGULARISATION` that keeps the
-   steps bounded in directions the data do not see (a stuck hub forgets its velocity); the keys'
-   admissible ranges (:func:`flexdesign.params.key_info`) are bounds.  It hands over once its
-   cost has settled with the intervals within :data:`~flexdesign.defaults.IDENTIFY_MAX_DEFECT`
-   of joined (or after :data:`~flexdesign.defaults.IDENTIFY_MAX_ITERATIONS`).
-2. **Single shooting** in the keys and each log's initial state, from there (SciPy's
-   trust-region reflective least squares with the model's exact sensitivities,
-   :func:`~flexdesign.analysis.identify_model.sensitivities`), each log started from its first
-   node and from rest at its first angle, the lower cost kept.  Near the optimum, where
-   stick-slip makes the continuity constraints hard to close to the last digit, it has none left
-   to close.
+1. **Multiple shooting** (Bock) on each log's first window
+   (:data:`~flexdesign.defaults.IDENTIFY_WINDOWS_S`: 3 s, and again 4 s): the window is cut
+   into intervals of :data:`~flexdesign.defaults.IDENTIFY_INTERVAL_S`; the state at the start of
+   each interval is a decision variable and continuity between intervals an equality
+   constraint, so an error in the parameters cannot accumulate (an open-loop hub drifts) and the
+   start needs only be near the measured path (the nodes start on the start model's path with
+   the measured angle).  IPOPT (through ``casadi.nlpsol``) solves it with a **Gauss-Newton**
+   Hessian J^T J of the residuals (passed as ``hess_lag``; it needs first derivatives only) plus
+   a small Levenberg-Marquardt term :data:`~flexdesign.defaults.IDENTIFY_REGULARISATION` that
+   keeps the steps bounded in directions the data do not see (a stuck hub forgets its velocity);
+   the keys' admissible ranges (:func:`flexdesign.params.key_info`) are bounds.  It hands over
+   once its cost has settled with the intervals within
+   :data:`~flexdesign.defaults.IDENTIFY_MAX_DEFECT` of joined (or after
+   :data:`~flexdesign.defaults.IDENTIFY_MAX_ITERATIONS`).  The single-shooting problem of the
+   window (below) then finishes it, each log started from its first node and from rest at its
+   first angle, the lower cost kept.
+2. **Single shooting** in the keys and each log's initial state (SciPy's trust-region
+   reflective least squares with the model's exact sensitivities,
+   :func:`~flexdesign.analysis.identify_model.sensitivities`) on the logs' first samples, the
+   horizon grown by sqrt(2) a step, each step from the last one's keys and initial states.  The
+   fits from the two windows are grown to :data:`~flexdesign.defaults.IDENTIFY_SCREEN_S` (12 s,
+   or the whole logs when shorter) and compared there; the lower cost alone is grown to the
+   whole logs.  Steps short of the whole logs end at a relative cost change of 1e-6 and solve
+   their trust-region steps by LSMR; the last is solved to the end with exact steps.
+
+Why the horizon grows.  Fitted at once, a whole open-loop log with stick-slip has local minima
+far from the truth: a stick event a sample early or late offsets the hub angle for the rest of
+the log, and multiple shooting over the whole log, with its continuity constraints closed, ends
+in them as single shooting does (``benchmarks/identify.py`` measured fits of 12 s logs ending
+240-2 000 000 above the truth's cost, with estimates up to 55 standard errors off).  A short
+window has few stick events and a narrow spread of drift, so its fit lands in the truth's basin;
+each longer horizon's minimum then lies within the basin of the estimate of the one before.  A
+window can still lead into a local minimum at a later step that the other window does not,
+hence two, compared at the screening horizon: cheap starts, then one full fit.  ``starts`` adds
+starts spread around the configured values to each window's multiple-shooting phase.
 
 The per-sample model and its Jacobian are compiled to native code
 (:func:`flexdesign.compile.compile_function`).
@@ -51,9 +68,9 @@ continuous in the velocity and the holding force, so the cost is continuous, but
 jumps where a sample enters or leaves the band: the gradient never vanishes at the optimum, so
 the second phase ends when its cost has settled (:data:`~flexdesign.defaults.IDENTIFY_SETTLED`)
 and says whether that was at a stationary point (:attr:`Identification.stationary`).  A change of
-the parameters that moves a stick event by a sample makes local minima; several starts
-(``starts``, spread around the configured values) guard against them, and the benchmark
-(``benchmarks/identify.py``) measures how often they are met.  The LuGre model is smooth and has
+the parameters that moves a stick event by a sample makes local minima; the growing horizon
+and the two windows above guard against them, and the benchmark (``benchmarks/identify.py``)
+measures how often a fit still ends above the truth's cost.  The LuGre model is smooth and has
 none of this.
 
 Error bars
@@ -311,8 +328,8 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
     keys : sequence of str
         Keys to estimate.
     starts : int
-        Starts of the solver: the configured values, then values spread around them (the
-        lowest cost wins).
+        Starts of each first window's multiple-shooting phase: the configured values, then
+        values spread around them (the lowest cost wins).
     seed : int
         Seed of the spread starts.
     interval_s : float

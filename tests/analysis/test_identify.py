@@ -96,7 +96,59 @@ def test_the_weights_are_the_encoder_quantum_and_the_gauge_noise_with_its_adc_st
     assert noise_levels(adc)[1] == pytest.approx(math.hypot(s.strain_noise_std, step / math.sqrt(12)))
 
 
+def test_the_chunked_passes_give_the_one_pass_readings_and_sensitivities():
+    """A record longer than a chunk and not a whole number of them: the state carried between
+    chunks gives what one accumulated pass over the whole record gives."""
+    from flexdesign.analysis.identify_model import (
+        CHUNK,
+        accumulated,
+        sample_function,
+        sensitivities,
+        sensitivity_function,
+        simulate_record,
+    )
+    from flexdesign.closedloop import sampled_loop
+    n = 2 * CHUNK + 137
+    t, u = excitation(n * PRESET.sensors.period, seed=2)
+    log = RigLog(t, u, np.zeros(n), np.zeros(n))
+    loop = sampled_loop(START, ideal=True)
+    x0 = np.zeros(loop.n_plant)
+    whole = accumulated(sample_function(loop, ()), n, ("test-whole", loop.key))
+    ys = np.asarray(whole(x0, u[None, :], np.zeros(0), loop.parameter_vector(START))[1])
+    assert np.allclose(simulate_record(START, log, x0=x0), ys, rtol=0, atol=1e-12)
+    symbols = ("F_C", "J_h")
+    th = np.array([START.plant.F_C, START.plant.J_h])
+    g = sensitivity_function(loop, symbols)
+    nt, nx = len(symbols), loop.n_plant
+    start = np.concatenate([x0, np.hstack([np.zeros((nx, nt)), np.eye(nx)]).T.ravel()])
+    one = np.asarray(accumulated(g, n, ("test-whole-s", loop.key))(
+        start, u[None, :], th, loop.parameter_vector(START))[1])
+    readings, jac = sensitivities(loop, symbols, log, x0, th, loop.parameter_vector(START))
+    assert np.allclose(readings, one[:2], rtol=1e-12, atol=1e-12)
+    dy = one[2:].reshape(nt + nx, 2, n).transpose(2, 1, 0).reshape(2 * n, nt + nx)
+    assert np.allclose(jac, dy, rtol=1e-12, atol=1e-12)
+
+
 # -- the estimates ------------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_a_fit_that_whole_log_shooting_left_in_a_local_minimum_reaches_the_truths_basin():
+    """Seed 0 of benchmarks/identify.py's rig (12 s): multiple shooting over the whole log ended
+    at cost 13518 against 11669 at the truth; the growing horizon ends at or below the truth's
+    cost, with every key within 3 standard errors."""
+    from flexdesign.analysis.identify_model import simulate_record
+    from flexdesign.closedloop import sampled_loop
+    t, u = excitation(12.0, seed=0)
+    log = rig_log(TRUTH, t, u, seed=0)
+    ys = simulate_record(TRUTH, log, x0=np.zeros(sampled_loop(TRUTH, ideal=True).n_plant))
+    r = (ys - np.vstack([log.theta, log.gauge])) / noise_levels(START)[:, None]
+    truth_cost = 0.5 * float(np.sum(r * r))
+    fit = identify(START, [log], SIX)
+    assert fit.cost <= truth_cost, (fit.cost, truth_cost, fit.status)
+    truth = np.array([key_value(TRUTH, k) for k in SIX])
+    assert np.all(np.abs(fit.estimate - truth) <= 3 * fit.standard_error), fit.values()
+
+
 
 @pytest.mark.slow
 def test_six_keys_lie_within_three_standard_errors_of_the_truth_and_the_outputs_hold(tmp_path,
