@@ -257,7 +257,7 @@ def chunk_pass(f: ca.Function, n: int, key: tuple) -> ca.Function:
 
 def run_chunked(f: ca.Function, key: tuple, x0: np.ndarray, u: np.ndarray, th: np.ndarray,
                 p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``f`` (``key`` names it) from ``x0`` over the voltages ``u`` in chunks of :data:`CHUNK`
+    """``f`` (``key`` names it) from ``x0`` over the voltages ``u`` in chunks of ``CHUNK``
     samples, the state carried between: (the state after the last sample, the outputs with one
     column a sample)."""
     x, outs = np.asarray(x0, dtype=float), []
