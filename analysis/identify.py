@@ -20,26 +20,43 @@ Weighted least squares, the maximum-likelihood estimate under white Gaussian sen
 
 with s_theta = Delta / sqrt(12) (the encoder's quantum Delta as uniform noise) and
 s_w^2 = s_n^2 + q^2 / 12 (the gauge's noise ``sensors.strain_noise_std`` and its A/D step q).
-It is solved in two phases.
+It is solved in two phases, on a horizon that grows.
 
-1. **Multiple shooting** (Bock): each log is cut into intervals of
-   :data:`~flexdesign.defaults.IDENTIFY_INTERVAL_S`; the state at the start of each interval is a
-   decision variable and continuity between intervals an equality constraint, so an error in the
-   parameters cannot accumulate over the whole record (an open-loop hub drifts) and the start
-   needs only be near the measured path (the nodes start on the start model's path with the
-   measured angle).  IPOPT (through ``casadi.nlpsol``) solves it with a **Gauss-Newton** Hessian
-   J^T J of the residuals (passed as ``hess_lag``; it needs first derivatives only) plus a small
-   Levenberg-Marquardt term :data:`~flexdesign.defaults.IDENTIFY_REGULARISATION` that keeps the
-   steps bounded in directions the data do not see (a stuck hub forgets its velocity); the keys'
-   admissible ranges (:func:`flexdesign.params.key_info`) are bounds.  It hands over once its
-   cost has settled with the intervals within :data:`~flexdesign.defaults.IDENTIFY_MAX_DEFECT`
-   of joined (or after :data:`~flexdesign.defaults.IDENTIFY_MAX_ITERATIONS`).
-2. **Single shooting** in the keys and each log's initial state, from there (SciPy's
-   trust-region reflective least squares with the model's exact sensitivities,
-   :func:`~flexdesign.analysis.identify_model.sensitivities`), each log started from its first
-   node and from rest at its first angle, the lower cost kept.  Near the optimum, where
-   stick-slip makes the continuity constraints hard to close to the last digit, it has none left
-   to close.
+1. **Multiple shooting** (Bock) on each log's first window
+   (:data:`~flexdesign.defaults.IDENTIFY_WINDOWS_S`: 3 s, and again 4 s): the window is cut
+   into intervals of :data:`~flexdesign.defaults.IDENTIFY_INTERVAL_S`; the state at the start of
+   each interval is a decision variable and continuity between intervals an equality
+   constraint, so an error in the parameters cannot accumulate (an open-loop hub drifts) and the
+   start needs only be near the measured path (the nodes start on the start model's path with
+   the measured angle).  IPOPT (through ``casadi.nlpsol``) solves it with a **Gauss-Newton**
+   Hessian J^T J of the residuals (passed as ``hess_lag``; it needs first derivatives only) plus
+   a small Levenberg-Marquardt term :data:`~flexdesign.defaults.IDENTIFY_REGULARISATION` that
+   keeps the steps bounded in directions the data do not see (a stuck hub forgets its velocity);
+   the keys' admissible ranges (:func:`flexdesign.params.key_info`) are bounds.  It hands over
+   once its cost has settled with the intervals within
+   :data:`~flexdesign.defaults.IDENTIFY_MAX_DEFECT` of joined (or after
+   :data:`~flexdesign.defaults.IDENTIFY_MAX_ITERATIONS`).  The single-shooting problem of the
+   window (below) then finishes it, each log started from its first node and from rest at its
+   first angle, the lower cost kept.
+2. **Single shooting** in the keys and each log's initial state (SciPy's trust-region
+   reflective least squares with the model's exact sensitivities,
+   :func:`~flexdesign.analysis.identify_model.sensitivities`) on the logs' first samples, the
+   horizon grown by sqrt(2) a step, each step from the last one's keys and initial states.  The
+   fits from the two windows are grown to :data:`~flexdesign.defaults.IDENTIFY_SCREEN_S` (12 s,
+   or the whole logs when shorter) and compared there; the lower cost alone is grown to the
+   whole logs.  Steps short of the whole logs end at a relative cost change of 1e-6 and solve
+   their trust-region steps by LSMR; the last is solved to the end with exact steps.
+
+Why the horizon grows.  Fitted at once, a whole open-loop log with stick-slip has local minima
+far from the truth: a stick event a sample early or late offsets the hub angle for the rest of
+the log, and multiple shooting over the whole log, with its continuity constraints closed, ends
+in them as single shooting does (``benchmarks/identify.py`` measured fits of 12 s logs ending
+240-2 000 000 above the truth's cost, with estimates up to 55 standard errors off).  A short
+window has few stick events and a narrow spread of drift, so its fit lands in the truth's basin;
+each longer horizon's minimum then lies within the basin of the estimate of the one before.  A
+window can still lead into a local minimum at a later step that the other window does not,
+hence two, compared at the screening horizon: cheap starts, then one full fit.  ``starts`` adds
+starts spread around the configured values to each window's multiple-shooting phase.
 
 The per-sample model and its Jacobian are compiled to native code
 (:func:`flexdesign.compile.compile_function`).
@@ -51,9 +68,9 @@ continuous in the velocity and the holding force, so the cost is continuous, but
 jumps where a sample enters or leaves the band: the gradient never vanishes at the optimum, so
 the second phase ends when its cost has settled (:data:`~flexdesign.defaults.IDENTIFY_SETTLED`)
 and says whether that was at a stationary point (:attr:`Identification.stationary`).  A change of
-the parameters that moves a stick event by a sample makes local minima; several starts
-(``starts``, spread around the configured values) guard against them, and the benchmark
-(``benchmarks/identify.py``) measures how often they are met.  The LuGre model is smooth and has
+the parameters that moves a stick event by a sample makes local minima; the growing horizon
+and the two windows above guard against them, and the benchmark (``benchmarks/identify.py``)
+measures how often a fit still ends above the truth's cost.  The LuGre model is smooth and has
 none of this.
 
 Error bars
@@ -78,7 +95,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -91,7 +108,9 @@ from ..defaults import (
     IDENTIFY_MAX_ITERATIONS,
     IDENTIFY_MAX_REFINEMENTS,
     IDENTIFY_REGULARISATION,
+    IDENTIFY_SCREEN_S,
     IDENTIFY_SETTLED,
+    IDENTIFY_WINDOWS_S,
 )
 from ..errors import ParameterError
 from ..params import ParameterSet
@@ -99,6 +118,7 @@ from ..progress import note
 from ..rig import RigLog
 from .errors import IdentificationFailed
 from .identify_model import (
+    CHUNK,
     ESTIMABLE_SECTIONS,
     GAUGE_OFFSET,
     EstimatedKey,
@@ -110,6 +130,7 @@ from .identify_model import (
     predicted_errors,
     residuals,
     rest_state,
+    run_chunked,
     sample_function,
     simulate_record,
     start_values,
@@ -307,8 +328,8 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
     keys : sequence of str
         Keys to estimate.
     starts : int
-        Starts of the solver: the configured values, then values spread around them (the
-        lowest cost wins).
+        Starts of each first window's multiple-shooting phase: the configured values, then
+        values spread around them (the lowest cost wins).
     seed : int
         Seed of the spread starts.
     interval_s : float
@@ -339,74 +360,205 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
     th0 = start_values(est)
     x0s = [rest_state(loop, float(r.theta[0])) for r in records]
     key = ("sample", loop.key, symbols)
-    paths = [np.asarray(accumulated(f, len(r), key)(x0, r.u[None, :], th0, p)[0]) for r, x0 in
-             zip(records, x0s, strict=True)]
-    state_scale = np.maximum(np.max([np.abs(x).max(axis=1) for x in paths], axis=0), 1e-6)
-    problem = _build_problem(loop, f, est, records, p, sigma, state_scale, interval,
-                             max_iterations)
-    scale = np.array([k.scale for k in est])
-    best = None
+    start_cost = _cost(f, key, records, th0, x0s, p, sigma)
     candidates = _starts(est, max(1, int(starts)), seed)
-    statuses = []
-    for i, th_start in enumerate(candidates):
-        note(f"identify: start {i + 1} of {len(candidates)}")
-        nodes = [(_initial_nodes(f, r, x0, th_start, p, interval, key) / state_scale[:, None])
-                 for r, x0 in zip(records, x0s, strict=True)]
-        w0 = np.concatenate([th_start / scale] + [n.T.ravel() for n in nodes])
-        sol = problem.solver(x0=w0, lbx=problem.lbx, ubx=problem.ubx, lbg=0, ubg=0)
-        stats = problem.solver.stats()
-        w = np.asarray(sol["x"]).ravel()
-        defect = float(np.max(np.abs(np.asarray(sol["g"])), initial=0.0))
-        statuses.append(f"{stats['return_status']}, largest defect {defect:.2g}")
-        if not np.all(np.isfinite(w)):
+    longest = max(len(r) for r in records)
+    screen = min(longest, int(round(IDENTIFY_SCREEN_S / loop.period)))
+    fit = _Fit(loop, f, key, est, records, p, sigma, interval, max_iterations)
+    # phase 1 on each log's first window, for each window length (the whole logs when they are
+    # not much longer); each grown to the screening horizon, where the lowest cost is kept
+    paths, statuses, seen = [], [], set()
+    for window_s in IDENTIFY_WINDOWS_S:
+        window = max(2 * interval, int(round(window_s / loop.period)))
+        heads = [r if len(r) < 2 * window else r.window(0, window) for r in records]
+        if (lengths := tuple(map(len, heads))) in seen:
             continue
-        # the keys where multiple shooting left them (inside their bounds), even with the
-        # intervals not yet joined (a model that misses part of the arm joins them last)
-        theta_ms = np.clip(w[:len(est)] * scale, [k.lower for k in est], [k.upper for k in est])
-        init, off = [], len(est)
-        for m in problem.node_counts:
-            init.append(w[off:off + loop.n_plant] * state_scale)
-            off += m * loop.n_plant
-        # the logs from their first nodes (when the intervals are nearly joined), and from rest
-        # at their first angles (where a rig's log starts): both refined, the lower cost kept
-        # (stick-slip makes local minima that a start in the initial state alone decides)
-        candidates_x0 = [list(x0s)] + ([init] if defect <= IDENTIFY_MAX_DEFECT else [])
-        refined_any = False
-        for x0_start in candidates_x0:
-            refined = _refine(loop, symbols, est, records, theta_ms, x0_start, p, sigma,
-                              state_scale)
-            if refined is None:
-                continue
-            refined_any = True
-            if best is None or refined[0] < best[0]:
-                best = (*refined, stats, float(problem.cost(w0)))
-        if not refined_any:
-            statuses[-1] += "; the single-shooting refinement did not converge"
-    if best is None:
+        seen.add(lengths)
+        first = fit.first_window(heads, x0s, candidates, statuses)
+        if first is None:
+            continue
+        path = fit.grow(first, max(lengths), window, screen)
+        if isinstance(path, str):
+            statuses.append(path)
+            continue
+        paths.append(path)
+    if not paths:
         raise IdentificationFailed(f"identify: the solver did not converge from any of "
                                    f"{len(candidates)} start(s) ({'; '.join(statuses)}); nothing "
                                    "was written.  Try more --starts, a start config nearer the "
                                    "arm, or a longer log")
-    cost, theta, init, jac_all, r_all, n_refine, stationary, stats, start_cost = best
+    best = min(paths, key=lambda path: path.cost)
+    if screen < longest:  # phase 2 to the whole logs, from the screened estimate
+        best = fit.grow(best, screen, best.window, longest)
+        if isinstance(best, str):
+            raise IdentificationFailed(f"identify: {best} (multiple shooting: "
+                                       f"{'; '.join(statuses)}); nothing was written.  Try a "
+                                       "start config nearer the arm or a shorter log")
+    theta, init, jac_all, r_all = best.theta, best.init, best.jac, best.residual
     variance = float(r_all @ r_all) / max(r_all.size - len(est), 1)
     se, corr, sv = covariance(est, jac_all, len(est), residual=r_all,
                                cluster_rows=2 * max(1, int(round(IDENTIFY_CLUSTER_S
                                                                  / loop.period))))
     with np.errstate(invalid="ignore"):  # an infinite error stays infinite
         se_white = covariance(est, jac_all, len(est))[0] * math.sqrt(variance)
+    grown_text = (f" on the first {best.window * loop.period:g} s, then grown to "
+                  + ", ".join(f"{h * loop.period:g}" for h in best.horizons) + " s"
+                  if best.horizons else "")
+    screened = (f"; the lowest of {len(paths)} window lengths' fits at "
+                f"{screen * loop.period:g} s kept" if len(paths) > 1 else "")
+    stats = best.stats
     return Identification(
         keys=est, estimate=theta, standard_error=se, correlation=corr, singular_values=sv,
-        unidentifiable=unidentifiable_keys(est, theta, se, corr), cost=cost, start_cost=start_cost,
-        variance_factor=variance, samples=sum(len(r) for r in records),
-        iterations=int(stats["iter_count"]) + n_refine, starts=len(candidates),
+        unidentifiable=unidentifiable_keys(est, theta, se, corr), cost=best.cost,
+        start_cost=start_cost, variance_factor=variance, samples=sum(len(r) for r in records),
+        iterations=int(stats["iter_count"]) + best.evaluations, starts=len(candidates),
         wall_time_s=time.perf_counter() - begin, initial_states=tuple(init),
         status=(f"multiple shooting: {stats['return_status']} after {stats['iter_count']} "
-                f"iterations; single shooting: "
-                + ("converged" if stationary else "settled at a kink of the cost, not at a "
-                   "stationary point") + f" after {n_refine} evaluations"),
-        noise=sigma, standard_error_white=se_white, stationary=stationary)
+                f"iterations; single shooting{grown_text}: "
+                + ("converged" if best.stationary else "settled at a kink of the cost, not at a "
+                   "stationary point") + f" after {best.evaluations} evaluations{screened}"),
+        noise=sigma, standard_error_white=se_white, stationary=best.stationary)
 
 
+@dataclass(frozen=True)
+class _Path:
+    """One fit of the logs' first ``horizon`` samples: the single-shooting phase's result."""
+
+    cost: float
+    theta: np.ndarray
+    init: list[np.ndarray]
+    jac: np.ndarray
+    residual: np.ndarray
+    evaluations: int
+    stationary: bool
+    stats: dict
+    window: int
+    horizons: tuple[int, ...] = ()
+
+
+@dataclass
+class _Fit:
+    """What the phases of one :func:`identify` share."""
+
+    loop: SampledLoop
+    f: ca.Function
+    key: tuple
+    est: tuple[EstimatedKey, ...]
+    records: Sequence[RigLog]
+    p: np.ndarray
+    sigma: np.ndarray
+    interval: int
+    max_iterations: int
+    state_scale: np.ndarray | None = None
+
+    def first_window(self, heads: Sequence[RigLog], x0s: Sequence[np.ndarray],
+                     candidates: Sequence[np.ndarray], statuses: list[str]) -> _Path | None:
+        """Phase 1 on ``heads``: multiple shooting from each start, then single shooting from
+        its first nodes and from rest; the lowest cost, or None (``statuses`` says why)."""
+        loop, est, interval, f, p = self.loop, self.est, self.interval, self.f, self.p
+        symbols = tuple(k.symbol for k in est)
+        scale_x = _state_scale(f, self.key, heads, x0s, candidates[0], p)
+        if self.state_scale is None:
+            self.state_scale = scale_x
+        problem = _build_problem(loop, f, est, heads, p, self.sigma, scale_x, interval,
+                                 self.max_iterations)
+        scale = np.array([k.scale for k in est])
+        best = None
+        final = all(len(h) == len(r) for h, r in zip(heads, self.records, strict=True))
+        for i, th_start in enumerate(candidates):
+            note(f"identify: start {i + 1} of {len(candidates)} on the first "
+                 f"{len(heads[0]) * loop.period:g} s")
+            nodes = [(_initial_nodes(f, r, x0, th_start, p, interval, self.key)
+                      / scale_x[:, None]) for r, x0 in zip(heads, x0s, strict=True)]
+            w0 = np.concatenate([th_start / scale] + [n.T.ravel() for n in nodes])
+            sol = problem.solver(x0=w0, lbx=problem.lbx, ubx=problem.ubx, lbg=0, ubg=0)
+            stats = problem.solver.stats()
+            w = np.asarray(sol["x"]).ravel()
+            defect = float(np.max(np.abs(np.asarray(sol["g"])), initial=0.0))
+            statuses.append(f"{stats['return_status']} on the first "
+                            f"{len(heads[0]) * loop.period:g} s, largest defect {defect:.2g}")
+            if not np.all(np.isfinite(w)):
+                continue
+            # the keys where multiple shooting left them (inside their bounds), even with the
+            # intervals not yet joined (a model that misses part of the arm joins them last)
+            theta_ms = np.clip(w[:len(est)] * scale, [k.lower for k in est],
+                               [k.upper for k in est])
+            init, off = [], len(est)
+            for m in problem.node_counts:
+                init.append(w[off:off + loop.n_plant] * scale_x)
+                off += m * loop.n_plant
+            # the logs from their first nodes (when the intervals are nearly joined), and from
+            # rest at their first angles (where a rig's log starts): both refined, the lower
+            # cost kept (stick-slip makes local minima that a start in the initial state alone
+            # decides)
+            candidates_x0 = [list(x0s)] + ([init] if defect <= IDENTIFY_MAX_DEFECT else [])
+            refined_any = False
+            for x0_start in candidates_x0:
+                refined = _refine(loop, symbols, est, heads, theta_ms, x0_start, p, self.sigma,
+                                  self.state_scale, final=final)
+                if refined is None:
+                    continue
+                refined_any = True
+                if best is None or refined[0] < best.cost:
+                    best = _Path(*refined, stats=stats, window=max(map(len, heads)))
+            if not refined_any:
+                statuses[-1] += "; the single-shooting refinement did not converge"
+        return best
+
+    def grow(self, path: _Path, n: int, window: int, target: int) -> _Path | str:
+        """The single-shooting problem on the logs' first samples, the horizon ``n`` grown by
+        ``_GROWTH`` each step up to ``target``, each step from the last one's keys and initial
+        states; the last fit, or why it failed."""
+        loop = self.loop
+        symbols = tuple(k.symbol for k in self.est)
+        evaluations, horizons = path.evaluations, list(path.horizons)
+        while n < target:
+            step = CHUNK * int(round(_GROWTH * n / CHUNK))  # whole chunks: no new lengths
+            last, n = n, (step if step < target - window // 2 else target)
+            heads = [r if len(r) <= n else r.window(0, n) for r in self.records]
+            final = n >= max(len(r) for r in self.records)
+            grown = _refine(loop, symbols, self.est, heads, path.theta, path.init, self.p,
+                            self.sigma, self.state_scale, final=final)
+            if grown is None:
+                return (f"the single-shooting phase did not settle on the first "
+                        f"{n * loop.period:g} s of the logs (from the estimate of the first "
+                        f"{last * loop.period:g} s)")
+            horizons.append(n)
+            evaluations += grown[5]
+            path = _Path(*grown, stats=path.stats, window=path.window,
+                         horizons=tuple(horizons))
+            path = replace(path, evaluations=evaluations)
+        return path
+
+
+def _cost(f: ca.Function, key: tuple, records: Sequence[RigLog], th: np.ndarray,
+          init: Sequence[np.ndarray], p: np.ndarray, sigma: np.ndarray) -> float:
+    """The weighted least-squares cost 1/2 sum r^2 of the logs by single shooting (no
+    sensitivities)."""
+    total = 0.0
+    for rec, x0 in zip(records, init, strict=True):
+        ys = run_chunked(f, key, x0, rec.u, th, p)[1]
+        r = (ys - np.vstack([rec.theta, rec.gauge])) / sigma[:, None]
+        total += 0.5 * float(np.sum(r * r))
+    return total
+
+
+def _state_scale(f: ca.Function, key: tuple, records: Sequence[RigLog],
+                 init: Sequence[np.ndarray], th: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Each state's largest magnitude on the start model's path over the logs (the scale of
+    the multiple-shooting nodes)."""
+    peaks = [np.abs(np.asarray(accumulated(f, len(r), key)(x0, r.u[None, :], th, p)[0])).max(
+        axis=1) for r, x0 in zip(records, init, strict=True)]
+    return np.maximum(np.max(peaks, axis=0), 1e-6)
+
+
+#: Factor by which the single-shooting phase grows its horizon.
+_GROWTH = math.sqrt(2.0)
+#: Relative cost change at which a fit short of the whole logs ends (1e-6 of a cost of 10^4 is
+#: 0.01, a fifth of IDENTIFY_SETTLED), its trust-region steps solved by LSMR (SciPy's iterative
+#: solver: no SVD of the sensitivities each iteration); only the fit of the whole logs is solved
+#: to the end with exact steps (LSMR's steps end it a few cost units higher, measured).
+_STEP_FTOL = 1e-6
 #: Evaluations over which the refinement's cost must have settled when it runs out of them.
 _SETTLE = 8
 
@@ -431,7 +583,7 @@ def _drive_of(params: ParameterSet, records: Sequence[RigLog],
 
 def _refine(loop: SampledLoop, symbols: tuple[str, ...], keys: Sequence[EstimatedKey],
             records: Sequence[RigLog], theta: np.ndarray, init: Sequence[np.ndarray],
-            p: np.ndarray, sigma: np.ndarray, state_scale: np.ndarray):
+            p: np.ndarray, sigma: np.ndarray, state_scale: np.ndarray, *, final: bool = True):
     """Phase two: the single-shooting least-squares problem in the keys and the logs' initial
     states, from the multiple-shooting solution (SciPy's trust-region reflective method with the
     model's exact sensitivities).  Multiple shooting brings the estimate near the optimum however
@@ -468,7 +620,9 @@ def _refine(loop: SampledLoop, symbols: tuple[str, ...], keys: Sequence[Estimate
     # vanishes at the optimum: the refinement ends when its steps or its gains become negligible
     try:
         sol = least_squares(lambda z: evaluate(z)[0], z0, jac=lambda z: evaluate(z)[1] * col,
-                            bounds=(lower, upper), method="trf", x_scale="jac", ftol=1e-9,
+                            bounds=(lower, upper), method="trf", x_scale="jac",
+                            ftol=1e-9 if final else _STEP_FTOL,
+                            tr_solver="exact" if final else "lsmr",
                             xtol=1e-8, gtol=1e-12, max_nfev=IDENTIFY_MAX_REFINEMENTS)
     except (ValueError, np.linalg.LinAlgError):
         return None
