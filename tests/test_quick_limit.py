@@ -53,8 +53,11 @@ def suite(pytester, monkeypatch):
 
 
 def _run(pytester, *args):
-    # importlib mode: the copied conftest is not mistaken for the suite's own
-    return pytester.runpytest("-p", "no:cacheprovider", "--import-mode=importlib", *args)
+    # importlib mode: the copied conftest is not mistaken for the suite's own; a process of its
+    # own: in this one, a child an earlier test left behind and reaped meanwhile would count as
+    # the CPU time of a test of the inner run (measured: test_idle at 0.2 s in a full run)
+    return pytester.runpytest_subprocess("-p", "no:cacheprovider", "--import-mode=importlib",
+                                         *args)
 
 
 def test_a_quick_test_above_the_limit_fails_the_run_and_a_slow_one_does_not(suite, monkeypatch):
