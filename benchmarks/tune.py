@@ -10,8 +10,9 @@ are those of ``examples/tuned_gains.toml``.  The figures (also written to
     <backend>_speedup: S         serial wall time / this backend's, measured in this run
     <backend>_cpu_s: C           CPU time of the run, the tuner's process and its workers
     <backend>_cpu_ratio: R       its CPU time / the serial run's
-    machine_parallel_capacity_cores: K   cores the machine gives 2 CPU-bound processes right now
-                                 (``_record.parallel_capacity``): no speed-up can exceed it
+    machine_parallel_capacity_cores: K   cores the machine gives W CPU-bound processes just
+                                 before the runs (``_record.parallel_capacity``): while it holds,
+                                 no speed-up can exceed it
     tasks_per_generation: T      tasks a generation is split into with --workers W (median;
                                  min and max in the text): at most T workers can be busy
     tasks_per_generation_16: T   the same split for 16 workers (from the serial run's records)

@@ -172,9 +172,9 @@ def _scheduler_address(address: Any) -> str:
 
 #: Dask settings of a LocalCluster (its scheduler, nannies and workers): no statistical profiler,
 #: and a slow system monitor, event-loop tick (20 ms by default) and memory monitor (100 ms): each
-#: wake-up takes the GIL from the worker's running chunk; at 1 s the replayed chunks of a tune
-#: (524 on 2 workers) cost the workers' other threads 2 s instead of 3 s and the scheduler's
-#: process 3.8 s instead of 5 s (measured with the chunks of ``benchmarks/tune.py``).
+#: wake-up takes the GIL from the worker's running chunk; at 1 s the 524 chunks of a default
+#: ``tune --budget 120``, replayed on 2 workers, cost the workers' other threads 2 s instead of
+#: 3 s and the scheduler's process 3.8 s instead of 4.8-5.2 s.
 _QUIET_WORKERS = {"distributed.worker.profile.enabled": False,
                   "distributed.admin.system-monitor.interval": "5s",
                   "distributed.admin.tick.interval": "1s",
@@ -186,10 +186,9 @@ def _worker_environ() -> dict[str, Any]:
     BLAS/OpenMP kept, without its ``MALLOC_TRIM_THRESHOLD_`` (64 kB).
 
     With that threshold glibc hands freed heap back to the OS after nearly every run's arrays, and
-    the next run faults it in again: the replayed chunks of a default tune generation (524 chunks
-    on 2 workers) cost the workers 7.5 s of system time with it and 1.8 s without, and the runs'
-    own CPU time 10-15 % more (``benchmarks/tune.py``'s Dask figures; the process pool never set
-    it).
+    the next run faults it in again: the 524 chunks of a default ``tune --budget 120``, replayed on
+    2 workers, cost the workers 7.5 s of system time with it and 1.8 s without, and the chunks'
+    own CPU time 8-15 % more (the process pool never set it).
     """
     import dask
 

@@ -25,6 +25,7 @@ import numpy as np
 
 from flexdesign.errors import SimulationDiverged
 from flexdesign.fmu.errors import FmuInputError, ReferenceDiverged
+from flexdesign.fmu.inputs import whole_steps
 from flexdesign.fmu.model import U_APPLIED, U_COMMAND, FmuModel, applied_voltage
 from flexdesign.system import SymbolicSystem, override_vector
 
@@ -83,14 +84,6 @@ def thin(reference: Reference, interval: float) -> Reference:
     return Reference(reference.time[::stride].copy(), dict(reference.inputs),
                      {k: v[::stride].copy() for k, v in reference.outputs.items()},
                      reference.divergence)
-
-
-def _samples(period: float, duration: float) -> int:
-    n = int(round(duration / period))
-    if n < 1 or abs(n * period - duration) > 1e-9 * max(duration, 1.0):
-        raise FmuInputError(f"duration: must be a multiple of the sampling period {period:g}, "
-                            f"got {duration:g}")
-    return n
 
 
 def _closed_loop(loop, p: np.ndarray, n: int, model: FmuModel, *,
@@ -227,7 +220,7 @@ def sampled_reference(model: FmuModel, loop, p: np.ndarray, *, duration: float,
         once.
     """
     kind = model.metadata.get("kind")
-    n = _samples(loop.period, duration)
+    n = whole_steps(duration, loop.period, of="the sampling period")
     unknown = sorted(set(inputs) - {v.name for v in model.inputs})
     if unknown:
         raise FmuInputError(f"inputs: {model.identifier} has no inputs {unknown}")

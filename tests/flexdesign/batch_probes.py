@@ -43,14 +43,18 @@ class DesignProbe:
         return {"probe_K_1": design.get("K_1", float("nan")), "probe_keys": len(design)}
 
 
+def blas_threads() -> int:
+    """The most threads any loaded BLAS library would use now."""
+    from threadpoolctl import threadpool_info
+
+    return max(p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas")
+
+
 @dataclass(frozen=True)
 class BlasThreads:
-    """Returns the most threads any loaded BLAS library would use during the run."""
+    """Returns :func:`blas_threads` during the run."""
 
     columns: tuple = (("blas_threads", "int", "1"),)
 
     def __call__(self, params):
-        from threadpoolctl import threadpool_info
-
-        return {"blas_threads": max(p["num_threads"] for p in threadpool_info()
-                                    if p["user_api"] == "blas")}
+        return {"blas_threads": blas_threads()}

@@ -63,17 +63,14 @@ def test_a_row_is_what_simulate_gives_for_that_parameter_set(serial):
 
 
 def test_a_chunk_runs_blas_single_threaded_and_restores_the_callers_threads():
-    from threadpoolctl import threadpool_info, threadpool_limits
-
-    def blas() -> int:
-        return max(p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas")
+    from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=2, user_api="blas"):
-        assert blas() == 2
+        assert batch_probes.blas_threads() == 2
         rows = run_batch(BASE, RUNS[:2], options=BatchOptions(duration=0.05, chunk_size=1),
                          evaluators=(batch_probes.BlasThreads(),), progress=False).table
         assert rows.column("blas_threads").to_pylist() == [1, 1]
-        assert blas() == 2      # the caller's limit is back after each chunk
+        assert batch_probes.blas_threads() == 2      # the caller's limit is back after each chunk
 
 
 def test_units_are_in_the_schema(serial):
