@@ -20,7 +20,18 @@ plant.F_V, plant.J_h, plant.zeta_1, drive.tau_e.
 3. Coverage (item 7): over many seeds (own phases and noise), the fraction whose 95 % interval
    (estimate +- 1.96 standard errors) covers the truth, per key, for the cluster-robust
    ``standard_error`` the toolkit reports and for ``standard_error_white``; the mean and spread
-   of the z-scores.  Target: >= 90 % per key for ``standard_error``.
+   of the z-scores.  Target: >= 90 % per key for ``standard_error``.  And why they fall short,
+   per seed (:func:`_linear_error`): the fit's error against the linear one, the Gauss-Newton
+   step -(J^T J)^+ J^T r from the truth (J and r at the truth, the initial state's columns
+   included), and that step from the gauge's residuals alone, in the fit's standard errors.  When
+   the first agree and the gauge's part is small, the estimate's error is a linear image of the
+   encoder's quantisation error, and the coverage is a question of that error's covariance.  A
+   third coverage column models it (the "quantisation model", a diagnostic, not what the toolkit
+   reports): between reversals of the hub the error is the sawtooth e = Q(theta) - theta of the
+   true angle with the encoder's grid at a uniform random offset, independent from one reversal
+   to the next (the grid's phase at a stick is set by the whole path before it); its covariance
+   is the sawtooth's Fourier series, E[e_i e_j] = sum_m Delta^2 / (2 pi^2 m^2)
+   cos(2 pi m (theta_i - theta_j) / Delta), summed to m = 100.
 
 One warm call is profiled (cProfile) to tell the multiple-shooting IPOPT phase from the
 single-shooting SciPy ``least_squares`` phase.
@@ -58,6 +69,7 @@ from flexdesign.analysis.identify import (  # noqa: E402
     simulate_record,
     synthetic_log,
 )
+from flexdesign.analysis.identify_model import residuals  # noqa: E402
 from flexdesign.closedloop import sampled_loop  # noqa: E402
 from flexdesign.params import ParameterSet, key_value, load_preset  # noqa: E402
 from flexdesign.rig import RigLog  # noqa: E402
@@ -304,14 +316,48 @@ def _truth_cost(log: RigLog) -> float:
     return 0.5 * float(np.sum(r * r))
 
 
+#: Harmonics of the quantisation model's sawtooth (the variance left out: 0.6 % of Delta^2 / 12).
+HARMONICS = 100
+
+
+def _linear_error(log: RigLog, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """At the truth, from rest at 0 (module docstring, item 3): the keys' Gauss-Newton step, the
+    step from the gauge's residuals alone, and the keys' standard errors under the quantisation
+    model."""
+    loop = sampled_loop(START, ideal=True)
+    est = estimator.estimation_keys(START, list(SIX), loop=loop)
+    sigma = noise_levels(START)
+    r, jac = residuals(loop, tuple(k.symbol for k in est), [log], truth,
+                       [np.zeros(loop.n_plant)], loop.parameter_vector(START), sigma)
+    jac = jac[:, np.linalg.norm(jac, axis=0) > 0]
+    col = np.linalg.norm(jac, axis=0)
+    gain = (np.linalg.pinv(jac / col) / col[:, None])[:len(SIX)]  # keys per weighted residual
+    angle, gauge = gain[:, 0::2] / sigma[0], gain[:, 1::2]       # per rad of encoder error
+    var = gauge @ gauge.T                                         # the gauge's white noise
+    path = log.theta + sigma[0] * r[0::2]                         # the truth's angle
+    delta = START.sensors.encoder_resolution
+    speed = np.gradient(path) / START.sensors.period
+    sign = np.sign(np.where(np.abs(speed) < 1e-3, 0.0, speed))
+    moving = np.flatnonzero(sign)
+    cuts = moving[1:][np.diff(sign[moving]) != 0] if moving.size else np.zeros(0, int)
+    for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(log)], strict=True):
+        phase = 2.0 * np.pi * path[a:b] / delta
+        for m in range(1, HARMONICS + 1):
+            c, s_ = angle[:, a:b] @ np.cos(m * phase), angle[:, a:b] @ np.sin(m * phase)
+            var += delta**2 / (2.0 * np.pi**2 * m**2) * (np.outer(c, c) + np.outer(s_, s_))
+    return -gain @ r, -gauge @ r[1::2], np.sqrt(np.diag(var))
+
+
 def coverage(rec: Record, seeds: int, duration: float) -> None:
     """Item 7: coverage of the 95 % intervals over ``seeds`` logs, both standard errors."""
     truth = np.array([key_value(TRUTH, k) for k in SIX])
-    z_robust, z_white, failed = [], [], []
-    rec.table(["seed", "wall [s]", "cost - truth's cost", *(f"z {k}" for k in SIX)],
+    z_robust, z_white, z_quant, failed = [], [], [], []
+    rec.table(["seed", "wall [s]", "cost - truth's cost", *(f"z {k}" for k in SIX),
+               "max abs(z - linear z)", "max abs(gauge's z)"],
               title=f"z = (estimate - truth) / standard_error per seed ({duration:g} s logs); "
                     "the fit's cost minus the cost of the truth from its initial state (above "
-                    "0: the optimiser missed the truth's basin)")
+                    "0: the optimiser missed the truth's basin); the linear error from the "
+                    "truth and its gauge part in the same standard errors (module docstring)")
     above = []
     for seed in range(seeds):
         log = rig(duration, seed)
@@ -322,15 +368,20 @@ def coverage(rec: Record, seeds: int, duration: float) -> None:
         except IdentificationFailed as exc:
             failed.append(seed)
             rec.row([str(seed), f"{time.perf_counter() - begin:.1f}",
-                     f"IdentificationFailed: {exc}", *[""] * len(SIX)])
+                     f"IdentificationFailed: {exc}", *[""] * (len(SIX) + 2)])
             continue
+        wall = time.perf_counter() - begin
         z = (fit.estimate - truth) / fit.standard_error
         z_robust.append(z)
         z_white.append((fit.estimate - truth) / fit.standard_error_white)
+        linear, gauge, se_quant = _linear_error(log, truth)
+        z_quant.append((fit.estimate - truth) / se_quant)
         if fit.cost > truth_cost:
             above.append(seed)
-        rec.row([str(seed), f"{time.perf_counter() - begin:.1f}", f"{fit.cost - truth_cost:+.1f}",
-                 *(f"{v:+.2f}" for v in z)])
+        rec.row([str(seed), f"{wall:.1f}", f"{fit.cost - truth_cost:+.1f}",
+                 *(f"{v:+.2f}" for v in z),
+                 f"{np.max(np.abs(z - linear / fit.standard_error)):.2f}",
+                 f"{np.max(np.abs(gauge / fit.standard_error)):.2f}"])
     done = len(z_robust)
     rec.figure("coverage_above_truth_cost", len(above),
                f"{len(above)} of {done} fits end above the truth's cost"
@@ -339,20 +390,26 @@ def coverage(rec: Record, seeds: int, duration: float) -> None:
                + (f"IdentificationFailed for seeds {failed}" if failed else "no failure"))
     if not done:
         return
-    zr, zw = np.array(z_robust), np.array(z_white)
+    zr, zw, zq = np.array(z_robust), np.array(z_white), np.array(z_quant)
+    basin = np.array([s not in above for s in range(seeds) if s not in failed])
     rec.table(["key", "truth", "coverage (standard_error)", "coverage (white)",
+               "coverage (quantisation model)", "... in the truth's basin",
                "z mean +- std (standard_error)", "z mean +- std (white)"],
-              title=f"coverage of the 95 % intervals over {done} seeds")
+              title=f"coverage of the 95 % intervals over {done} seeds (the quantisation model's "
+                    f"also over the {int(basin.sum())} fits in the truth's basin)")
     worst = 1.0
     for i, key in enumerate(SIX):
         cr = float(np.mean(np.abs(zr[:, i]) <= Z95))
         cw = float(np.mean(np.abs(zw[:, i]) <= Z95))
+        cq = float(np.mean(np.abs(zq[:, i]) <= Z95))
+        cb = float(np.mean(np.abs(zq[basin, i]) <= Z95)) if basin.any() else math.nan
         worst = min(worst, cr)
-        rec.row([key, f"{truth[i]:g}", f"{cr:.0%}", f"{cw:.0%}",
+        rec.row([key, f"{truth[i]:g}", f"{cr:.0%}", f"{cw:.0%}", f"{cq:.0%}", f"{cb:.0%}",
                  f"{zr[:, i].mean():+.2f} +- {zr[:, i].std(ddof=1) if done > 1 else math.nan:.2f}",
                  f"{zw[:, i].mean():+.2f} +- {zw[:, i].std(ddof=1) if done > 1 else math.nan:.2f}"])
         rec.doc["figures"][f"coverage_{key}"] = {"value": cr, "text": f"{cr:.0%}"}
         rec.doc["figures"][f"coverage_white_{key}"] = {"value": cw, "text": f"{cw:.0%}"}
+        rec.doc["figures"][f"coverage_quantisation_{key}"] = {"value": cq, "text": f"{cq:.0%}"}
     verdict = "meets" if worst >= TARGET_COVERAGE and not failed else "does not meet"
     rec.figure("coverage_worst_key", worst,
                f"{worst:.0%} ({verdict} the target of >= {TARGET_COVERAGE:.0%} per key for "
