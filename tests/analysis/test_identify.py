@@ -196,6 +196,9 @@ def test_six_keys_lie_within_three_standard_errors_of_the_truth_and_the_outputs_
     data, model = report["modes"]["data"], report["modes"]["identified"]
     assert data and abs(data[0]["frequency_hz"] - model[0]["frequency_hz"]) < 0.1 * model[0]["frequency_hz"]
     assert "plant.F_C" in printed and f"validation on {paths['val']}" in printed
+    # static friction: the printout says the linearised errors are too small with stick-slip
+    assert report["standard_errors"]["too_small_with_stick_slip"]
+    assert "with stick-slip friction they come out too small" in printed
 
 
 @pytest.mark.slow
@@ -209,6 +212,8 @@ def test_a_model_that_misses_the_arms_structure_leaves_residuals_that_are_not_wh
     report = identify_report(START, ident, [log])
     assert not report.data["residuals_white"], report.data["whiteness"]
     assert "NOT white" in report.summary()
+    # the model's friction is static (the data's LuGre): the stick-slip note is the model's
+    assert report.data["standard_errors"]["too_small_with_stick_slip"]
 
 
 @pytest.mark.slow
