@@ -108,7 +108,7 @@ class IdentifyReport:
                                            "above are too small"))
         for k, why in d["unidentifiable"].items():
             lines.append(f"  {k}: unidentifiable from these data: {why}")
-        if d.get("standard_errors", {}).get("too_small_with_stick_slip"):
+        if d["standard_errors"]["too_small_with_stick_slip"]:
             lines.append("  note: these errors are linearised at the estimate; with stick-slip "
                          "friction they come out too small for some keys (the encoder's "
                          "quantisation error is not white noise, and a stick event can move by a "

@@ -217,6 +217,18 @@ def test_a_model_that_misses_the_arms_structure_leaves_residuals_that_are_not_wh
 
 
 @pytest.mark.slow
+def test_a_lugre_model_gets_no_stick_slip_note_on_its_errors():
+    """The note on the linearised errors is the static friction model's (its stick switch), not
+    every fit's: LuGre's model is smooth."""
+    lugre = START.with_overrides({"friction": {"model": "lugre"}})
+    t, u = excitation(3.0, seed=6)
+    log = rig_log(lugre, t, u, seed=6)
+    report = identify_report(lugre, identify(lugre, [log], ["plant.F_C"]), [log])
+    assert not report.data["standard_errors"]["too_small_with_stick_slip"]
+    assert "with stick-slip friction" not in report.summary()
+
+
+@pytest.mark.slow
 def test_a_key_the_signal_does_not_excite_is_named_unidentifiable():
     """A smooth 1 Hz voltage (ramped in, the hub sliding one way) hardly moves the second mode
     (36 Hz): its damping cannot be read from the data; the hub's keys can."""
