@@ -723,8 +723,8 @@ def errors_summary(errors: dict[str, float] | None, params: ParameterSet) -> str
                       (k.start for k in estimation_keys(params, list(errors))), strict=True))
     width = max(map(len, errors))
     lines = ["  predicted standard errors (Fisher information at the configured values, white "
-             "sensor noise: a lower bound, the fit's robust errors are larger where the encoder's "
-             "quantisation error lasts):"]
+             "sensor noise: a lower bound, the fit's errors are larger where the hub sticks and "
+             "the encoder's quantisation error lasts):"]
     for key, se in errors.items():
         rel = se / abs(values[key]) if values[key] else math.inf
         lines.append(f"    {key:<{width}}  +- {se:.3g}  ({100 * rel:.2g} % of {values[key]:.4g})"

@@ -7,12 +7,12 @@ succeeded:
 - ``identified.toml``: a config every other command reads -- the start config's keys with the
   estimates in place (:func:`flexdesign.configtext.config_overrides`), each estimate's standard
   error as a comment;
-- ``identify.json``: the estimates, their standard errors (cluster-robust, and as if the residuals
-  were white; ``standard_errors`` says how they were computed and, for the static friction
-  model, that stick-slip makes them too small), the correlation matrix, the singular values of
-  the scaled sensitivity, the keys the data cannot determine, the cost, the fit of each log
-  (NRMSE %, start and identified), the residuals' whiteness (Ljung-Box), the modes read from the
-  data against both models', and with validation logs their fits;
+- ``identify.json``: the estimates, their standard errors (under the sensors' error models, and
+  as if the residuals were white; ``standard_errors`` says how they were computed and, for the
+  static friction model, that stick-slip makes local minima), the correlation matrix, the
+  singular values of the scaled sensitivity, the keys the data cannot determine, the cost, the
+  fit of each log (NRMSE %, start and identified), the residuals' whiteness (Ljung-Box), the
+  modes read from the data against both models', and with validation logs their fits;
 - ``fit.png`` (measured against simulated hub angle and curvature, residuals), ``whiteness.png``
   (the residuals' autocorrelation), ``frf.png`` (the Welch estimates u -> theta_dot and u ->
   curvature of the first log beside the start's and the identified model's responses);
@@ -34,7 +34,6 @@ from typing import Any
 import numpy as np
 
 from ..configtext import config_overrides, config_text, portable_overrides, toml_value
-from ..defaults import IDENTIFY_CLUSTER_S
 from ..errors import ParameterError
 from ..files import write_atomic, write_json
 from ..params import ParameterSet, key_info
@@ -108,12 +107,11 @@ class IdentifyReport:
                                            "above are too small"))
         for k, why in d["unidentifiable"].items():
             lines.append(f"  {k}: unidentifiable from these data: {why}")
-        if d["standard_errors"]["too_small_with_stick_slip"]:
-            lines.append("  note: these errors are linearised at the estimate; with stick-slip "
-                         "friction they come out too small for some keys (the encoder's "
-                         "quantisation error is not white noise, and a stick event can move by a "
-                         "sample: docs/identify.md measures by how much), so widen the intervals "
-                         "before trusting them")
+        if d["standard_errors"]["local_minima_with_stick_slip"]:
+            lines.append("  note: with stick-slip friction the cost has local minima (a small "
+                         "change of the keys makes or unmakes a stick event); the restarts leave "
+                         "most of them, not all, and in one the errors above do not cover the "
+                         "truth (docs/identify.md measures how often)")
         if not d["solver"]["stationary"]:
             lines.append("  WARNING: the fit stopped at a kink of the cost (stick-slip switches "
                          "the friction there), not at a stationary point: the estimates may lie "
@@ -183,10 +181,11 @@ def identify_report(params: ParameterSet, ident: Identification, records: list[R
                    "method": "multiple shooting, IPOPT with a Gauss-Newton Hessian "
                              "(flexdesign.analysis.identify)"},
         "standard_errors": {
-            "method": "linearised at the estimate: the cluster-robust (sandwich) covariance over "
-                      f"{IDENTIFY_CLUSTER_S:g} s clusters (flexdesign.analysis.identify); "
-                      "standard_error_white: as if the residuals were white",
-            "too_small_with_stick_slip": params.friction.model == "static"},
+            "method": "linearised at the estimate, under the sensors' error models: the "
+                      "encoder's quantisation error of the fitted angle, the gauge's white "
+                      "noise (flexdesign.analysis.identify); standard_error_white: as if the "
+                      "residuals were white",
+            "local_minima_with_stick_slip": params.friction.model == "static"},
         "logs": logs,
         "whiteness": {c: {"white": bool(w.white), "p_value": float(w.p_value),
                           "ljung_box": float(w.ljung_box), "lags": int(w.lags[-1]),

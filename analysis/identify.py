@@ -43,9 +43,10 @@ It is solved in two phases, on a horizon that grows.
    :func:`~flexdesign.analysis.identify_model.sensitivities`) on the logs' first samples, the
    horizon grown by sqrt(2) a step, each step from the last one's keys and initial states.  The
    fits from the two windows are grown to :data:`~flexdesign.defaults.IDENTIFY_SCREEN_S` (12 s,
-   or the whole logs when shorter) and compared there; the lower cost alone is grown to the
-   whole logs.  Steps short of the whole logs end at a relative cost change of 1e-6 and solve
-   their trust-region steps by LSMR; the last is solved to the end with exact steps.
+   or the whole logs when shorter) and compared there; the lower cost is restarted from
+   around its estimate (below) and alone grown to the whole logs.  Steps short of the whole
+   logs, and the restarts, end at a relative cost change of 1e-6 and solve their trust-region
+   steps by LSMR; the last step is solved to the end with exact steps.
 
 Why the horizon grows.  Fitted at once, a whole open-loop log with stick-slip has local minima
 far from the truth: a stick event a sample early or late offsets the hub angle for the rest of
@@ -57,6 +58,16 @@ each longer horizon's minimum then lies within the basin of the estimate of the 
 window can still lead into a local minimum at a later step that the other window does not,
 hence two, compared at the screening horizon: cheap starts, then one full fit.  ``starts`` adds
 starts spread around the configured values to each window's multiple-shooting phase.
+
+Restarts.  Whether the hub's velocity enters the stick band near a reversal decides whether it
+sticks there, so the cost jumps where a change of the keys makes or unmakes a stick event (on
+a line from an estimate in a local minimum to the truth, the cost rose by 1700 and then fell by
+2300 within a twentieth of the way, ``benchmarks/identify.py`` seed 37); a fit in the wrong
+branch cannot see the lower one by its derivatives.  At the screening horizon the fit is
+therefore restarted :data:`~flexdesign.defaults.IDENTIFY_RESTARTS` times from its estimate with
+the keys moved by a random draw from its covariance times
+:data:`~flexdesign.defaults.IDENTIFY_RESTART_SPREAD`, each from the best so far, the lowest cost
+kept (a search among the branches near the estimate, seeded by ``seed``).
 
 The per-sample model and its Jacobian are compiled to native code
 (:func:`flexdesign.compile.compile_function`).
@@ -77,14 +88,19 @@ Error bars
 ----------
 At the estimate, the sensitivities of the outputs to the keys and to each log's initial state
 (nuisance parameters) are propagated through the whole record, J = d r / d (keys, x_0).  The
-covariance of the keys is the cluster-robust (sandwich) one over clusters of
-:data:`~flexdesign.defaults.IDENTIFY_CLUSTER_S` (the encoder's quantisation error is constant
-while the hub is stuck, so the residuals are not white; the inverse Fisher information
-s^2 (J^T J)^-1, s^2 = 2 cost / (N - n), is kept as ``standard_error_white``).  The singular values
-of J with its columns scaled by the keys' values (the scaled sensitivity) show how many
-combinations the data determine.  A key is **unidentifiable** when its relative standard error
-exceeds :data:`~flexdesign.defaults.IDENTIFY_MAX_RELATIVE_ERROR`; it is named, with the key it is
-most correlated with, never silently returned as if it were known.
+estimate's error is, to first order, A e with A = (J^T J)^-1 J^T and e the sensors' errors, so
+its covariance is A S A^T with S theirs (:func:`~flexdesign.analysis.identify_model.covariance`):
+the gauge's noise is white, but the encoder's error is its quantisation error Q(theta) - theta of
+the angle the arm took, the same whenever the hub is at the same angle (a stuck hub keeps it for
+as long as it sticks), with the encoder's grid at a random offset
+(:func:`~flexdesign.analysis.identify_model.encoder_error_covariance`).  Each sensor's part is
+scaled by its residuals' mean square where that exceeds the configured noise.  The inverse Fisher
+information s^2 (J^T J)^-1, s^2 = 2 cost / (N - n), as if the residuals were white, is kept as
+``standard_error_white``: with a stuck hub it is far too small.  The singular values of J with
+its columns scaled by the keys' values (the scaled sensitivity) show how many combinations the
+data determine.  A key is **unidentifiable** when its relative standard error exceeds
+:data:`~flexdesign.defaults.IDENTIFY_MAX_RELATIVE_ERROR`; it is named, with the key it is most
+correlated with, never silently returned as if it were known.
 
 :func:`~flexdesign.analysis.identify_model.predicted_errors` evaluates the white-noise covariance
 at the configured values for a planned voltage (the experiment design of ``flexdesign excite``).
@@ -102,12 +118,13 @@ import numpy as np
 
 from ..closedloop import SampledLoop, sampled_loop
 from ..defaults import (
-    IDENTIFY_CLUSTER_S,
     IDENTIFY_INTERVAL_S,
     IDENTIFY_MAX_DEFECT,
     IDENTIFY_MAX_ITERATIONS,
     IDENTIFY_MAX_REFINEMENTS,
     IDENTIFY_REGULARISATION,
+    IDENTIFY_RESTART_SPREAD,
+    IDENTIFY_RESTARTS,
     IDENTIFY_SCREEN_S,
     IDENTIFY_SETTLED,
     IDENTIFY_WINDOWS_S,
@@ -193,7 +210,7 @@ class Identification:
         The weights' standard deviations (angle, gauge).
     standard_error_white : ndarray
         The standard errors if the residuals were white: s (J^T J)^-1/2 (``standard_error`` is
-        the cluster-robust one, module docstring).
+        the one under the sensors' error models, module docstring).
     stationary : bool
         False when the single-shooting phase ended settled but not at a stationary point (a
         kink of the cost where the stick band switches): the estimate may then lie further from
@@ -315,7 +332,8 @@ def _starts(keys: Sequence[EstimatedKey], count: int, seed: int) -> list[np.ndar
 
 def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str], *,
              starts: int = 1, seed: int = 0, interval_s: float = IDENTIFY_INTERVAL_S,
-             max_iterations: int = IDENTIFY_MAX_ITERATIONS) -> Identification:
+             max_iterations: int = IDENTIFY_MAX_ITERATIONS,
+             restarts: int = IDENTIFY_RESTARTS) -> Identification:
     """Estimate ``keys`` (dotted names, :func:`estimation_keys`) from open-loop ``records``.
 
     Parameters
@@ -331,9 +349,14 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
         Starts of each first window's multiple-shooting phase: the configured values, then
         values spread around them (the lowest cost wins).
     seed : int
-        Seed of the spread starts.
+        Seed of the spread starts and of the restarts.
     interval_s : float
         Length of a shooting interval, s.
+    max_iterations : int
+        Iterations of the multiple-shooting phase from one start.
+    restarts : int
+        Restarts of the fit of the whole logs from its estimate perturbed by its covariance
+        (module docstring); the lowest cost kept.
 
     Raises
     ------
@@ -364,7 +387,8 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
     candidates = _starts(est, max(1, int(starts)), seed)
     longest = max(len(r) for r in records)
     screen = min(longest, int(round(IDENTIFY_SCREEN_S / loop.period)))
-    fit = _Fit(loop, f, key, est, records, p, sigma, interval, max_iterations)
+    fit = _Fit(loop, f, key, est, records, p, sigma, interval, max_iterations,
+               params.sensors.encoder_resolution)
     # phase 1 on each log's first window, for each window length (the whole logs when they are
     # not much longer); each grown to the screening horizon, where the lowest cost is kept
     paths, statuses, seen = [], [], set()
@@ -388,19 +412,17 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
                                    "was written.  Try more --starts, a start config nearer the "
                                    "arm, or a longer log")
     best = min(paths, key=lambda path: path.cost)
+    best, hops = fit.hop(best, screen, restarts, np.random.default_rng(seed))
     if screen < longest:  # phase 2 to the whole logs, from the screened estimate
         best = fit.grow(best, screen, best.window, longest)
         if isinstance(best, str):
             raise IdentificationFailed(f"identify: {best} (multiple shooting: "
                                        f"{'; '.join(statuses)}); nothing was written.  Try a "
                                        "start config nearer the arm or a shorter log")
-    theta, init, jac_all, r_all = best.theta, best.init, best.jac, best.residual
-    variance = float(r_all @ r_all) / max(r_all.size - len(est), 1)
-    se, corr, sv = covariance(est, jac_all, len(est), residual=r_all,
-                               cluster_rows=2 * max(1, int(round(IDENTIFY_CLUSTER_S
-                                                                 / loop.period))))
+    se, corr, sv = fit.errors(best, fit.records)
+    variance = float(best.residual @ best.residual) / max(best.residual.size - len(est), 1)
     with np.errstate(invalid="ignore"):  # an infinite error stays infinite
-        se_white = covariance(est, jac_all, len(est))[0] * math.sqrt(variance)
+        se_white = covariance(est, best.jac, len(est))[0] * math.sqrt(variance)
     grown_text = (f" on the first {best.window * loop.period:g} s, then grown to "
                   + ", ".join(f"{h * loop.period:g}" for h in best.horizons) + " s"
                   if best.horizons else "")
@@ -408,15 +430,16 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
                 f"{screen * loop.period:g} s kept" if len(paths) > 1 else "")
     stats = best.stats
     return Identification(
-        keys=est, estimate=theta, standard_error=se, correlation=corr, singular_values=sv,
-        unidentifiable=unidentifiable_keys(est, theta, se, corr), cost=best.cost,
+        keys=est, estimate=best.theta, standard_error=se, correlation=corr, singular_values=sv,
+        unidentifiable=unidentifiable_keys(est, best.theta, se, corr), cost=best.cost,
         start_cost=start_cost, variance_factor=variance, samples=sum(len(r) for r in records),
         iterations=int(stats["iter_count"]) + best.evaluations, starts=len(candidates),
-        wall_time_s=time.perf_counter() - begin, initial_states=tuple(init),
+        wall_time_s=time.perf_counter() - begin, initial_states=tuple(best.init),
         status=(f"multiple shooting: {stats['return_status']} after {stats['iter_count']} "
                 f"iterations; single shooting{grown_text}: "
                 + ("converged" if best.stationary else "settled at a kink of the cost, not at a "
-                   "stationary point") + f" after {best.evaluations} evaluations{screened}"),
+                   "stationary point") + f" after {best.evaluations} evaluations{screened}"
+                + f"; {hops}"),
         noise=sigma, standard_error_white=se_white, stationary=best.stationary)
 
 
@@ -449,7 +472,64 @@ class _Fit:
     sigma: np.ndarray
     interval: int
     max_iterations: int
+    resolution: float
     state_scale: np.ndarray | None = None
+
+    def errors(self, path: _Path,
+               records: Sequence[RigLog]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Standard errors, correlation and scaled singular values of the keys at ``path``'s
+        estimate (a fit of ``records``), under the sensors' error models (:func:`covariance`),
+        the encoder's on the angles the model took."""
+        angles, start = [], 0
+        for rec in records:
+            angles.append(rec.theta + self.sigma[0] * path.residual[start:start + 2 * len(rec):2])
+            start += 2 * len(rec)
+        return covariance(self.est, path.jac, len(self.est), residual=path.residual,
+                          encoder_angles=angles, resolution=self.resolution)
+
+    def hop(self, path: _Path, n: int, count: int,
+            rng: np.random.Generator) -> tuple[_Path, str]:
+        """``count`` restarts of ``path``, the single-shooting fit of the logs' first ``n``
+        samples, each from the best estimate so far with its keys moved by a draw from its
+        covariance times ``IDENTIFY_RESTART_SPREAD`` squared (the initial states kept); a restart
+        replaces the estimate when it lowers the cost by more than ``IDENTIFY_SETTLED``.  The
+        best path, and what the restarts did."""
+        est, lowered, before, spent = self.est, 0, path.cost, path.evaluations
+        heads = [r if len(r) <= n else r.window(0, n) for r in self.records]
+        final = n >= max(len(r) for r in self.records)
+        low = np.array([k.lower for k in est])
+        high = np.array([k.upper for k in est])
+        symbols = tuple(k.symbol for k in est)
+        for i in range(count):
+            note(f"identify: restart {i + 1} of {count} from the estimate of the first "
+                 f"{n * self.loop.period:g} s")
+            se, corr, _ = self.errors(path, heads)
+            finite = np.isfinite(se)
+            cov = np.where(np.outer(finite, finite), corr * np.outer(se, se), 0.0)
+            w, vecs = np.linalg.eigh(np.nan_to_num(cov))
+            step = IDENTIFY_RESTART_SPREAD * vecs @ (np.sqrt(np.maximum(w, 0.0))
+                                                     * rng.standard_normal(len(est)))
+            theta = np.clip(path.theta + step, low, high)
+            out = _refine(self.loop, symbols, est, heads, theta, path.init, self.p,
+                          self.sigma, self.state_scale, final=False)
+            spent += out[5] if out is not None else 0
+            if out is None or out[0] >= path.cost - IDENTIFY_SETTLED:
+                continue
+            lowered += 1
+            path = _Path(*out, stats=path.stats, window=path.window, horizons=path.horizons)
+        if lowered and final:  # the restarts' steps are cheap ones: the fit's own finish
+            out = _refine(self.loop, symbols, est, heads, path.theta, path.init, self.p,
+                          self.sigma, self.state_scale, final=True)
+            spent += out[5] if out is not None else 0
+            if out is not None and out[0] <= path.cost:
+                path = _Path(*out, stats=path.stats, window=path.window, horizons=path.horizons)
+        path = replace(path, evaluations=spent)
+        if not count:
+            return path, "no restarts"
+        return path, (f"{count} restarts from the estimate of the first "
+                      f"{n * self.loop.period:g} s ({IDENTIFY_RESTART_SPREAD:g} standard "
+                      f"errors): {lowered} lowered the cost"
+                      + (f", by {before - path.cost:.4g} in all" if lowered else ""))
 
     def first_window(self, heads: Sequence[RigLog], x0s: Sequence[np.ndarray],
                      candidates: Sequence[np.ndarray], statuses: list[str]) -> _Path | None:

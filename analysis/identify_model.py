@@ -10,7 +10,8 @@
   respect to the keys and the initial state, by forward propagation in compiled passes over
   chunks of the record (:func:`run_chunked`: one compiled length serves every log length).
 - The weights (:func:`noise_levels`) and the covariance of the keys (:func:`covariance`): the
-  inverse Fisher information, or the cluster-robust (sandwich) covariance, the scaled singular
+  inverse Fisher information, or the linearised estimate's under the sensors' error models (the
+  encoder's quantisation error, :func:`encoder_error_covariance`), the scaled singular
   values, the keys the data cannot determine (:func:`unidentifiable_keys`), and the predicted
   errors of a planned experiment (:func:`predicted_errors`).
 
@@ -40,7 +41,8 @@ __all__ = [
     "sample_function", "sensitivity_function", "accumulated", "chunk_pass", "run_chunked",
     "trajectory_function",
     "start_values", "rest_state", "check_record", "simulate_record", "sensitivities",
-    "stack_sensitivities", "covariance", "unidentifiable_keys", "residuals",
+    "stack_sensitivities", "covariance", "encoder_error_covariance", "unidentifiable_keys",
+    "residuals",
     "predicted_errors", "synthetic_log",
 ]
 
@@ -360,16 +362,21 @@ def stack_sensitivities(blocks: Sequence[np.ndarray], n_theta: int, nx: int) -> 
 
 
 def covariance(keys: Sequence[EstimatedKey], jac: np.ndarray, n_theta: int, *,
-                residual: np.ndarray | None = None,
-                cluster_rows: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               residual: np.ndarray | None = None,
+               encoder_angles: Sequence[np.ndarray] = (),
+               resolution: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Standard errors, correlation and scaled singular values of the keys from the weighted
-    sensitivities ``jac`` (rows: residuals; columns: keys, then nuisance states).
+    sensitivities ``jac`` (rows: residuals, each log's samples in turn, angle then gauge;
+    columns: keys, then nuisance states).
 
-    Without ``residual``: the inverse Fisher information (J^T J)^-1.  With it: the
-    cluster-robust (sandwich) covariance A^-1 B A^-1, A = J^T J, B = sum_c g_c g_c^T over
-    clusters of ``cluster_rows`` consecutive rows, g_c = J_c^T r_c; it stays right when the
-    residuals are correlated within a cluster (an encoder's quantisation error is constant
-    while the hub is stuck), where the inverse Fisher information is too small.
+    Without ``residual``: the inverse Fisher information (J^T J)^-1, as if the residuals were
+    white with unit variance.  With it: the covariance of the linearised estimate, A S A^T with
+    A = (J^T J)^-1 J^T and S the covariance of the sensors' errors
+    (:func:`encoder_error_covariance`): the encoder's error is the quantisation error of the
+    angle the arm took (``encoder_angles``, one array per log, the encoder's quantum
+    ``resolution``), the gauge's white; each sensor's part scaled by the mean square of its
+    weighted residuals when that exceeds 1 (noise or a model error the configuration does not
+    state).
     """
     keep = np.r_[np.ones(n_theta, bool), np.linalg.norm(jac[:, n_theta:], axis=0) > 0]
     full = jac[:, keep]  # nuisance columns the data do not see at all are dropped
@@ -382,12 +389,12 @@ def covariance(keys: Sequence[EstimatedKey], jac: np.ndarray, n_theta: int, *,
     if residual is None:
         cov = (v[:n_theta] * inv_s2) @ v[:n_theta].T
     else:
-        n_c = max(1, full.shape[0] // max(cluster_rows, 1))
-        edges = np.linspace(0, full.shape[0], n_c + 1).astype(int)
-        scores = np.add.reduceat(full * residual[:, None], edges[:-1], axis=0)  # g_c^T rows
-        left = (v[:n_theta] * inv_s2) @ v.T          # the keys' rows of A^-1
-        half = left @ scores.T
-        cov = half @ half.T
+        gain = ((v[:n_theta] * inv_s2) @ v.T) @ full.T   # the keys' rows of (J^T J)^-1 J^T
+        angle_rows, gauge_rows = gain[:, 0::2], gain[:, 1::2]
+        scale_angle = max(1.0, float(np.mean(residual[0::2] ** 2)))
+        scale_gauge = max(1.0, float(np.mean(residual[1::2] ** 2)))
+        cov = (scale_angle * encoder_error_covariance(angle_rows, encoder_angles, resolution)
+               + scale_gauge * gauge_rows @ gauge_rows.T)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     if np.any(tiny):  # a combination the data cannot see at all: its keys' errors are infinite
         blind = np.abs(vt[tiny][:, :n_theta]).max(axis=0) > 1e-6
@@ -399,6 +406,45 @@ def covariance(keys: Sequence[EstimatedKey], jac: np.ndarray, n_theta: int, *,
     scales = np.array([max(abs(k.start), 1e-12) for k in keys])
     sv = np.linalg.svd(full[:, :n_theta] * scales, compute_uv=False)
     return se, corr, sv
+
+
+#: Harmonics of the encoder's quantisation error summed exactly in
+#: :func:`encoder_error_covariance` (the variance of the rest, 0.6 % of the whole, taken as white).
+ENCODER_HARMONICS = 100
+
+
+def encoder_error_covariance(gain: np.ndarray, angles: Sequence[np.ndarray],
+                             resolution: float) -> np.ndarray:
+    """G S G^T for the encoder's part ``gain`` of the estimate's linear map (columns: the angle
+    samples of all logs, in units of the weight Delta / sqrt(12)), S the covariance of the
+    encoder's error at the ``angles`` the arm took (one array per log).
+
+    An encoder reads the angle rounded to its quantum Delta: its error e = Q(theta) - theta is
+    the sawtooth of the true angle, the same whenever the hub is at the same angle (a stuck hub
+    keeps it for as long as it is stuck), not white noise.  With the encoder's grid at a uniform
+    random offset from the model's zero (each log's initial angle is estimated), it has mean
+    zero, variance Delta^2 / 12 and, from the sawtooth's Fourier series,
+
+        E[e_i e_j] = sum_m Delta^2 / (2 pi^2 m^2) cos(2 pi m (theta_i - theta_j) / Delta),
+
+    so G S G^T = sum_m w_m (c_m c_m^T + s_m s_m^T), c_m = G cos(2 pi m theta / Delta) (s_m with
+    sin), w_m = 6 / (pi^2 m^2) in units of the weight: ``ENCODER_HARMONICS`` terms (no N x N
+    matrix), the rest as white.  Logs are independent (each its own offset).  With no
+    ``angles`` or no quantum, the encoder's error is white."""
+    if resolution <= 0 or not len(angles):
+        return gain @ gain.T
+    m = np.arange(1, ENCODER_HARMONICS + 1)
+    weight = 6.0 / (math.pi**2 * m**2)
+    out = (1.0 - float(weight.sum())) * (gain @ gain.T)
+    start = 0
+    for theta in angles:
+        g = gain[:, start:start + theta.size]
+        start += theta.size
+        phase = np.outer(2.0 * math.pi * np.asarray(theta) / resolution, m)  # samples x m
+        for trig in (np.cos, np.sin):
+            proj = g @ trig(phase)                                            # keys x m
+            out += (proj * weight) @ proj.T
+    return out
 
 
 def unidentifiable_keys(keys: Sequence[EstimatedKey], estimate: np.ndarray, se: np.ndarray,

@@ -135,7 +135,8 @@ def _identify(args: argparse.Namespace) -> int:
     params = load_params(args.config)
     logs = [read_log(path, params, spec_for(path, args.log_spec)) for path in args.data]
     validate = [read_log(path, params, spec_for(path, args.log_spec)) for path in args.validate or ()]
-    ident = identify(params, logs, args.estimate, **_given(args, starts="starts", seed="seed"))
+    ident = identify(params, logs, args.estimate, **_given(args, starts="starts", seed="seed",
+                                                               restarts="restarts"))
     report = identify_report(params, ident, logs, validate=validate,
                              sources=[args.config or "(preset)"])
     print(report.summary())
@@ -362,8 +363,8 @@ COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str, str, tuple[s
     "identify": (_identify, "grey-box estimation of model keys from rig logs, with standard errors, "
                  "identifiability, fit and residual whiteness", "flexdesign identify --data "
                  "results/run/log.csv --estimate plant.F_C,plant.F_V,plant.J_h",
-                 ("config", "data", "estimate", "validate", "log_spec", "starts", "seed",
-                  "uncertainty_out", "out")),
+                 ("config", "data", "estimate", "validate", "log_spec", "starts", "restarts",
+                  "seed", "uncertainty_out", "out")),
     "modes": (_modes, "natural frequencies (exact and N-mode) for clamped and free hub",
               "flexdesign modes --modes 5 --json", ("config", "modes", "json")),
     "verify": (_verify, "machine-check the paper's derivation and proof (a report: exit 0 whatever it "

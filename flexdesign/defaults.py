@@ -32,7 +32,8 @@ __all__ = [
     "IDENTIFY_REGULARISATION",
     "IDENTIFY_MAX_ITERATIONS",
     "IDENTIFY_MAX_RELATIVE_ERROR",
-    "IDENTIFY_CLUSTER_S",
+    "IDENTIFY_RESTARTS",
+    "IDENTIFY_RESTART_SPREAD",
     "IDENTIFY_MAX_DEFECT",
     "IDENTIFY_MAX_REFINEMENTS",
     "IDENTIFY_SETTLED",
@@ -130,9 +131,12 @@ IDENTIFY_MAX_REFINEMENTS = 80
 IDENTIFY_SETTLED = 0.05
 #: A key whose standard error exceeds this fraction of its estimate is reported unidentifiable.
 IDENTIFY_MAX_RELATIVE_ERROR = 0.5
-#: Clusters of the identification's robust covariance, s: residuals further apart than this are
-#: taken as uncorrelated (a stuck hub's quantisation error lasts as long as it is stuck).
-IDENTIFY_CLUSTER_S = 0.5
+#: Restarts of the identification's fit of the whole logs from its estimate moved by a random
+#: draw from its covariance (flexdesign.analysis.identify): a stick event a sample early or late
+#: makes local minima a few standard errors from the truth's, which a restart can leave.
+IDENTIFY_RESTARTS = 8
+#: Spread of those restarts, in standard errors.
+IDENTIFY_RESTART_SPREAD = 3.0
 #: Welch segment of a frequency-response estimate, s (``analysis.frf``): a resolution of 0.05 Hz,
 #: so that the half-power band 2 zeta f_n of the preset's first mode while the hub slides (3.4 Hz,
 #: zeta 0.05: 0.34 Hz) spans about 7 bins and the Hann window's bias on the peak is about 2 %

@@ -71,6 +71,7 @@ RULES_OF: dict[str, FieldInfo] = {
     "max_modes": CHECK_CRITERIA["max_modes"],
     "estimate": FieldInfo("", "keys to estimate", "names"),
     "starts": FieldInfo("", "solver starts", "count"),
+    "restarts": FieldInfo("", "restarts from the estimate", "count", min_count=0),
     "band": FieldInfo("Hz", "the multisine's band LOW,HIGH", "names"),
     "amplitude": FieldInfo("V or rad", "peak of the multisine", "positive"),
     "angle_range": FieldInfo("rad", "hub-angle range LOW,HIGH", "names"),
@@ -145,7 +146,7 @@ OPTIONS: dict[str, dict] = {
                          "robustness": "master seed of the draws (default: the uncertainty spec's seed)",
                          "compare": "master seed of the draws (default: the uncertainty spec's seed; "
                                     "needs --uncertainty)",
-                         "identify": "seed of the spread starts (default 0)"}),
+                         "identify": "seed of the spread starts and of the restarts (default 0)"}),
     "workers": _o(None, "N", "parallel workers: Dask LocalCluster of N processes, or a process pool "
                   "with --backend processes (default: serial)"),
     "backend": _o(None, ("dask", "processes"), "with --workers: Dask (default) or local process pool"),
@@ -192,6 +193,10 @@ OPTIONS: dict[str, dict] = {
                    "log with its name, else columns t,u,theta,w0pp in s, V, rad, 1/m)"),
     "starts": _o(None, "N", "solver starts: the config's values, then values spread around them; the "
                  "lowest cost wins (default 1)"),
+    "restarts": _o(None, "N", f"restarts at {D.IDENTIFY_SCREEN_S:g} s from the estimate moved by a "
+                   f"random draw from its covariance ({D.IDENTIFY_RESTART_SPREAD:g} standard errors), "
+                   "to leave the local minima stick-slip makes; the lowest cost wins (default "
+                   f"{D.IDENTIFY_RESTARTS}; 0: none)"),
     "uncertainty_out": _o(None, "SPEC.toml", "also write an uncertainty spec of the identified keys "
                           "(the format robustness and tune read)"),
     "band": _o(None, "LOW,HIGH", f"band of the multisine, Hz, below the Nyquist frequency (default "

@@ -96,6 +96,40 @@ def test_the_weights_are_the_encoder_quantum_and_the_gauge_noise_with_its_adc_st
     assert noise_levels(adc)[1] == pytest.approx(math.hypot(s.strain_noise_std, step / math.sqrt(12)))
 
 
+def _quantisation_errors(theta: np.ndarray, quantum: float, draws: int, seed: int) -> np.ndarray:
+    """The encoder's error Q(theta) - theta in units of quantum / sqrt(12), for ``draws`` grids
+    at uniform random offsets (draws x samples): what the rig's encoder would read."""
+    offset = np.random.default_rng(seed).uniform(0.0, quantum, (draws, 1))
+    read = quantum * np.floor((theta[None, :] - offset) / quantum + 0.5) + offset
+    return (read - theta[None, :]) / (quantum / math.sqrt(12.0))
+
+
+def test_the_encoder_error_covariance_is_the_quantisation_errors_over_random_grids():
+    """A path that sticks, creeps and slides (and comes back to where it stuck): the covariance
+    of G e over 20 000 random grid offsets is the formula's, within the draws' spread; it is
+    not the white one (a stuck hub's error is the same every sample)."""
+    from flexdesign.analysis.identify_model import encoder_error_covariance
+    q = 1e-3
+    theta = np.concatenate([np.full(300, 0.2e-3),                  # stuck
+                            0.2e-3 + np.linspace(0.0, 2.7e-3, 300),   # creeping, ~9 quanta
+                            2.9e-3 + np.cumsum(np.full(300, 0.37e-3)),  # sliding
+                            np.full(100, 0.2e-3)])                  # back where it stuck
+    gain = np.random.default_rng(1).standard_normal((3, theta.size)) / theta.size
+    gain[2] = 1.0 / theta.size                                       # the mean error
+    errors = _quantisation_errors(theta, q, 20_000, seed=2)
+    measured = np.cov(gain @ errors.T)
+    model = encoder_error_covariance(gain, [theta], q)
+    assert np.allclose(np.diag(model), np.diag(measured), rtol=0.05), (model, measured)
+    corr = lambda c: c / np.sqrt(np.outer(np.diag(c), np.diag(c)))  # noqa: E731
+    assert np.allclose(corr(model), corr(measured), atol=0.03)
+    white = gain @ gain.T
+    assert model[2, 2] > 50 * white[2, 2]  # 400 of 1000 samples at one angle
+    # two logs: each its own grid, so their errors are independent
+    two = encoder_error_covariance(gain, [theta[:500], theta[500:]], q)
+    one_each = (encoder_error_covariance(gain[:, :500], [theta[:500]], q)
+                + encoder_error_covariance(gain[:, 500:], [theta[500:]], q))
+    assert np.allclose(two, one_each)
+
 def test_the_chunked_passes_give_the_one_pass_readings_and_sensitivities():
     """A record longer than a chunk and not a whole number of them: the state carried between
     chunks gives what one accumulated pass over the whole record gives."""
@@ -132,19 +166,23 @@ def test_the_chunked_passes_give_the_one_pass_readings_and_sensitivities():
 # -- the estimates ------------------------------------------------------------------------------
 
 @pytest.mark.slow
-def test_a_fit_that_whole_log_shooting_left_in_a_local_minimum_reaches_the_truths_basin():
-    """Seed 0 of benchmarks/identify.py's rig (12 s): multiple shooting over the whole log ended
-    at cost 13518 against 11669 at the truth; the growing horizon ends at or below the truth's
-    cost, with every key within 3 standard errors."""
+@pytest.mark.parametrize("seed, restarted", [(0, False), (8, True)])
+def test_a_fit_that_whole_log_shooting_left_in_a_local_minimum_reaches_the_truths_basin(seed,
+                                                                                      restarted):
+    """Seeds of benchmarks/identify.py's rig (12 s).  Seed 0: multiple shooting over the whole
+    log ended at cost 13518 against 11669 at the truth.  Seed 8: the growing horizon ended 1922
+    above the truth's cost (a stick event made or unmade), which only a restart leaves.  Both
+    end at or below the truth's cost, with every key within 3 standard errors."""
     from flexdesign.analysis.identify_model import simulate_record
     from flexdesign.closedloop import sampled_loop
-    t, u = excitation(12.0, seed=0)
-    log = rig_log(TRUTH, t, u, seed=0)
+    t, u = excitation(12.0, seed=seed)
+    log = rig_log(TRUTH, t, u, seed=seed)
     ys = simulate_record(TRUTH, log, x0=np.zeros(sampled_loop(TRUTH, ideal=True).n_plant))
     r = (ys - np.vstack([log.theta, log.gauge])) / noise_levels(START)[:, None]
     truth_cost = 0.5 * float(np.sum(r * r))
     fit = identify(START, [log], SIX)
     assert fit.cost <= truth_cost, (fit.cost, truth_cost, fit.status)
+    assert (": 0 lowered the cost" not in fit.status) == restarted, fit.status
     truth = np.array([key_value(TRUTH, k) for k in SIX])
     assert np.all(np.abs(fit.estimate - truth) <= 3 * fit.standard_error), fit.values()
 
@@ -196,9 +234,10 @@ def test_six_keys_lie_within_three_standard_errors_of_the_truth_and_the_outputs_
     data, model = report["modes"]["data"], report["modes"]["identified"]
     assert data and abs(data[0]["frequency_hz"] - model[0]["frequency_hz"]) < 0.1 * model[0]["frequency_hz"]
     assert "plant.F_C" in printed and f"validation on {paths['val']}" in printed
-    # static friction: the printout says the linearised errors are too small with stick-slip
-    assert report["standard_errors"]["too_small_with_stick_slip"]
-    assert "with stick-slip friction they come out too small" in printed
+    # static friction: the printout says stick-slip makes local minima
+    assert report["standard_errors"]["local_minima_with_stick_slip"]
+    assert "with stick-slip friction the cost has local minima" in printed
+    assert "8 restarts from the estimate" in report["solver"]["status"]
 
 
 @pytest.mark.slow
@@ -213,7 +252,7 @@ def test_a_model_that_misses_the_arms_structure_leaves_residuals_that_are_not_wh
     assert not report.data["residuals_white"], report.data["whiteness"]
     assert "NOT white" in report.summary()
     # the model's friction is static (the data's LuGre): the stick-slip note is the model's
-    assert report.data["standard_errors"]["too_small_with_stick_slip"]
+    assert report.data["standard_errors"]["local_minima_with_stick_slip"]
 
 
 @pytest.mark.slow
@@ -224,7 +263,7 @@ def test_a_lugre_model_gets_no_stick_slip_note_on_its_errors():
     t, u = excitation(3.0, seed=6)
     log = rig_log(lugre, t, u, seed=6)
     report = identify_report(lugre, identify(lugre, [log], ["plant.F_C"]), [log])
-    assert not report.data["standard_errors"]["too_small_with_stick_slip"]
+    assert not report.data["standard_errors"]["local_minima_with_stick_slip"]
     assert "with stick-slip friction" not in report.summary()
 
 

@@ -66,6 +66,8 @@ def test_an_unwritable_out_fails_before_any_work(argv, tmp_path, capsys, no_work
     (["tune", "--seed", "-1"], "--seed: must be an integer >= 0, got -1"),
     (["check", "--modes", "13"], "--modes: must be an integer >= 1 and <= 12, got 13"),
     (["check", "--min-phase-margin", "nan"], "--min-phase-margin: must not be NaN, got nan"),
+    (["identify", "--data", "x.csv", "--estimate", "plant.F_C", "--restarts", "-1"],
+     "--restarts: must be an integer >= 0, got -1"),
 ])
 def test_a_bad_value_is_blamed_on_the_option_typed(argv, message, capsys):
     assert main(argv) == 2
