@@ -18,26 +18,22 @@ plant.F_V, plant.J_h, plant.zeta_1, drive.tau_e.
    does.  A fit of fewer keys starts from the truth with those keys at their start values (the
    others at their true values), so that it fits the right model.
 3. Coverage (item 7): over many seeds (own phases and noise), the fraction whose 95 % interval
-   (estimate +- 1.96 standard errors) covers the truth, per key, for the cluster-robust
-   ``standard_error`` the toolkit reports and for ``standard_error_white``; the mean and spread
-   of the z-scores.  Target: >= 90 % per key for ``standard_error``.  And why they fall short,
-   per seed (:func:`_linear_error`): the fit's error against the linear one, the Gauss-Newton
-   step -(J^T J)^+ J^T r from the truth (J and r at the truth, the initial state's columns
-   included), and that step from the gauge's residuals alone, in the fit's standard errors.  When
-   the first agree and the gauge's part is small, the estimate's error is a linear image of the
-   encoder's quantisation error, and the coverage is a question of that error's covariance.  A
-   third coverage column models it (the "quantisation model", a diagnostic, not what the toolkit
-   reports): between reversals of the hub the error is the sawtooth e = Q(theta) - theta of the
-   true angle with the encoder's grid at a uniform random offset, independent from one reversal
-   to the next (the grid's phase at a stick is set by the whole path before it); its covariance
-   is the sawtooth's Fourier series, E[e_i e_j] = sum_m Delta^2 / (2 pi^2 m^2)
-   cos(2 pi m (theta_i - theta_j) / Delta), summed to m = 100.
+   (estimate +- 1.96 standard errors) covers the truth, per key, for the ``standard_error`` the
+   toolkit reports (the sensors' error models: the encoder's quantisation error on the fitted
+   angle) and for ``standard_error_white``, over all seeds and over the fits in the truth's basin
+   (the fit's cost at or below the truth's); the mean and spread of the z-scores.  Target:
+   >= 90 % per key for ``standard_error``.  The seeds run on ``--workers`` processes.  And per
+   seed (:func:`_linear_error`): the fit's error against the linear one, the Gauss-Newton step
+   -(J^T J)^+ J^T r from the truth (J and r at the truth, the initial state's columns included),
+   and that step from the gauge's residuals alone, in the fit's standard errors.  When the first
+   agree and the gauge's part is small, the estimate's error is a linear image of the encoder's
+   quantisation error, which is what the reported covariance models.
 
 One warm call is profiled (cProfile) to tell the multiple-shooting IPOPT phase from the
 single-shooting SciPy ``least_squares`` phase.
 
-Run: ``python benchmarks/identify.py [--seeds N] [--coverage-duration S] [--fresh-cache]
-[--quick]``.
+Run: ``python benchmarks/identify.py [--seeds N] [--coverage-duration S] [--workers N]
+[--fresh-cache] [--quick]``.
 """
 
 from __future__ import annotations
@@ -316,14 +312,9 @@ def _truth_cost(log: RigLog) -> float:
     return 0.5 * float(np.sum(r * r))
 
 
-#: Harmonics of the quantisation model's sawtooth (the variance left out: 0.6 % of Delta^2 / 12).
-HARMONICS = 100
-
-
-def _linear_error(log: RigLog, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """At the truth, from rest at 0 (module docstring, item 3): the keys' Gauss-Newton step, the
-    step from the gauge's residuals alone, and the keys' standard errors under the quantisation
-    model."""
+def _linear_error(log: RigLog, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """At the truth, from rest at 0 (module docstring, item 3): the keys' Gauss-Newton step and
+    the step from the gauge's residuals alone."""
     loop = sampled_loop(START, ideal=True)
     est = estimator.estimation_keys(START, list(SIX), loop=loop)
     sigma = noise_levels(START)
@@ -332,84 +323,98 @@ def _linear_error(log: RigLog, truth: np.ndarray) -> tuple[np.ndarray, np.ndarra
     jac = jac[:, np.linalg.norm(jac, axis=0) > 0]
     col = np.linalg.norm(jac, axis=0)
     gain = (np.linalg.pinv(jac / col) / col[:, None])[:len(SIX)]  # keys per weighted residual
-    angle, gauge = gain[:, 0::2] / sigma[0], gain[:, 1::2]       # per rad of encoder error
-    var = gauge @ gauge.T                                         # the gauge's white noise
-    path = log.theta + sigma[0] * r[0::2]                         # the truth's angle
-    delta = START.sensors.encoder_resolution
-    speed = np.gradient(path) / START.sensors.period
-    sign = np.sign(np.where(np.abs(speed) < 1e-3, 0.0, speed))
-    moving = np.flatnonzero(sign)
-    cuts = moving[1:][np.diff(sign[moving]) != 0] if moving.size else np.zeros(0, int)
-    for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(log)], strict=True):
-        phase = 2.0 * np.pi * path[a:b] / delta
-        for m in range(1, HARMONICS + 1):
-            c, s_ = angle[:, a:b] @ np.cos(m * phase), angle[:, a:b] @ np.sin(m * phase)
-            var += delta**2 / (2.0 * np.pi**2 * m**2) * (np.outer(c, c) + np.outer(s_, s_))
-    return -gain @ r, -gauge @ r[1::2], np.sqrt(np.diag(var))
+    return -gain @ r, -gain[:, 1::2] @ r[1::2]
 
 
-def coverage(rec: Record, seeds: int, duration: float) -> None:
-    """Item 7: coverage of the 95 % intervals over ``seeds`` logs, both standard errors."""
+def _seed(seed: int, duration: float) -> dict[str, Any]:
+    """One coverage seed: the fit of its log against the truth (or why it failed), with BLAS on
+    one thread: a fit's estimate depends on the round-off of its linear algebra (a stick event
+    made or unmade), so the seeds' results must not depend on how many run at a time."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return _fit_seed(seed, duration)
+
+
+def _fit_seed(seed: int, duration: float) -> dict[str, Any]:
     truth = np.array([key_value(TRUTH, k) for k in SIX])
-    z_robust, z_white, z_quant, failed = [], [], [], []
+    log = rig(duration, seed)
+    truth_cost = _truth_cost(log)
+    begin = time.perf_counter()
+    try:
+        fit = identify(START, [log], list(SIX))
+    except IdentificationFailed as exc:
+        return {"seed": seed, "wall": time.perf_counter() - begin, "failed": str(exc)}
+    wall = time.perf_counter() - begin
+    linear, gauge = _linear_error(log, truth)
+    return {"seed": seed, "wall": wall, "gap": fit.cost - truth_cost,
+            "z": (fit.estimate - truth) / fit.standard_error,
+            "z_white": (fit.estimate - truth) / fit.standard_error_white,
+            "linear": linear / fit.standard_error, "gauge": gauge / fit.standard_error}
+
+
+def coverage(rec: Record, seeds: int, duration: float, workers: int) -> None:
+    """Item 7: coverage of the 95 % intervals over ``seeds`` logs, both standard errors; the
+    seeds on ``workers`` processes."""
     rec.table(["seed", "wall [s]", "cost - truth's cost", *(f"z {k}" for k in SIX),
                "max abs(z - linear z)", "max abs(gauge's z)"],
-              title=f"z = (estimate - truth) / standard_error per seed ({duration:g} s logs); "
-                    "the fit's cost minus the cost of the truth from its initial state (above "
-                    "0: the optimiser missed the truth's basin); the linear error from the "
-                    "truth and its gauge part in the same standard errors (module docstring)")
-    above = []
-    for seed in range(seeds):
-        log = rig(duration, seed)
-        truth_cost = _truth_cost(log)
-        begin = time.perf_counter()
-        try:
-            fit = identify(START, [log], list(SIX))
-        except IdentificationFailed as exc:
-            failed.append(seed)
-            rec.row([str(seed), f"{time.perf_counter() - begin:.1f}",
-                     f"IdentificationFailed: {exc}", *[""] * (len(SIX) + 2)])
+              title=f"z = (estimate - truth) / standard_error per seed ({duration:g} s logs, "
+                    f"{workers} at a time); the fit's cost minus the cost of the truth from its "
+                    "initial state (above 0: the optimiser missed the truth's basin); the "
+                    "linear error from the truth and its gauge part in the same standard errors "
+                    "(module docstring)")
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(workers) as pool:
+            results = list(pool.map(_seed, range(seeds), [duration] * seeds))
+    else:
+        results = [_seed(seed, duration) for seed in range(seeds)]
+    fitted = [r for r in results if "failed" not in r]
+    failed = [r["seed"] for r in results if "failed" in r]
+    for r in results:
+        if "failed" in r:
+            rec.row([str(r["seed"]), f"{r['wall']:.1f}", f"IdentificationFailed: {r['failed']}",
+                     *[""] * (len(SIX) + 2)])
             continue
-        wall = time.perf_counter() - begin
-        z = (fit.estimate - truth) / fit.standard_error
-        z_robust.append(z)
-        z_white.append((fit.estimate - truth) / fit.standard_error_white)
-        linear, gauge, se_quant = _linear_error(log, truth)
-        z_quant.append((fit.estimate - truth) / se_quant)
-        if fit.cost > truth_cost:
-            above.append(seed)
-        rec.row([str(seed), f"{wall:.1f}", f"{fit.cost - truth_cost:+.1f}",
-                 *(f"{v:+.2f}" for v in z),
-                 f"{np.max(np.abs(z - linear / fit.standard_error)):.2f}",
-                 f"{np.max(np.abs(gauge / fit.standard_error)):.2f}"])
-    done = len(z_robust)
+        rec.row([str(r["seed"]), f"{r['wall']:.1f}", f"{r['gap']:+.1f}",
+                 *(f"{v:+.2f}" for v in r["z"]),
+                 f"{np.max(np.abs(r['z'] - r['linear'])):.2f}",
+                 f"{np.max(np.abs(r['gauge'])):.2f}"])
+    above = [r["seed"] for r in fitted if r["gap"] > 0]
+    done = len(fitted)
     rec.figure("coverage_above_truth_cost", len(above),
                f"{len(above)} of {done} fits end above the truth's cost"
                + (f" (seeds {above})" if above else ""))
     rec.figure("coverage_seeds", done, f"{done} of {seeds} seeds fitted ({duration:g} s logs); "
                + (f"IdentificationFailed for seeds {failed}" if failed else "no failure"))
+    walls = [r["wall"] for r in fitted]
+    if walls:
+        rec.figure("coverage_fit_wall_s", round(float(np.median(walls)), 1),
+                   f"{np.median(walls):.1f} (median wall of one fit, {min(walls):.1f}-"
+                   f"{max(walls):.1f}; {workers} fits at a time)")
     if not done:
         return
-    zr, zw, zq = np.array(z_robust), np.array(z_white), np.array(z_quant)
-    basin = np.array([s not in above for s in range(seeds) if s not in failed])
-    rec.table(["key", "truth", "coverage (standard_error)", "coverage (white)",
-               "coverage (quantisation model)", "... in the truth's basin",
-               "z mean +- std (standard_error)", "z mean +- std (white)"],
-              title=f"coverage of the 95 % intervals over {done} seeds (the quantisation model's "
-                    f"also over the {int(basin.sum())} fits in the truth's basin)")
+    zr = np.array([r["z"] for r in fitted])
+    zw = np.array([r["z_white"] for r in fitted])
+    basin = np.array([r["gap"] <= 0 for r in fitted])
+    rec.table(["key", "truth", "coverage (standard_error)", "... in the truth's basin",
+               "coverage (white)", "within 3 standard errors", "z mean +- std (standard_error)",
+               "z mean +- std (white)"],
+              title=f"coverage of the 95 % intervals over {done} seeds (and over the "
+                    f"{int(basin.sum())} fits in the truth's basin)")
     worst = 1.0
     for i, key in enumerate(SIX):
         cr = float(np.mean(np.abs(zr[:, i]) <= Z95))
         cw = float(np.mean(np.abs(zw[:, i]) <= Z95))
-        cq = float(np.mean(np.abs(zq[:, i]) <= Z95))
-        cb = float(np.mean(np.abs(zq[basin, i]) <= Z95)) if basin.any() else math.nan
+        cb = float(np.mean(np.abs(zr[basin, i]) <= Z95)) if basin.any() else math.nan
+        c3 = float(np.mean(np.abs(zr[:, i]) <= 3.0))
         worst = min(worst, cr)
-        rec.row([key, f"{truth[i]:g}", f"{cr:.0%}", f"{cw:.0%}", f"{cq:.0%}", f"{cb:.0%}",
+        rec.row([key, f"{key_value(TRUTH, key):g}", f"{cr:.0%}", f"{cb:.0%}", f"{cw:.0%}", f"{c3:.0%}",
                  f"{zr[:, i].mean():+.2f} +- {zr[:, i].std(ddof=1) if done > 1 else math.nan:.2f}",
                  f"{zw[:, i].mean():+.2f} +- {zw[:, i].std(ddof=1) if done > 1 else math.nan:.2f}"])
         rec.doc["figures"][f"coverage_{key}"] = {"value": cr, "text": f"{cr:.0%}"}
+        rec.doc["figures"][f"coverage_basin_{key}"] = {"value": cb, "text": f"{cb:.0%}"}
         rec.doc["figures"][f"coverage_white_{key}"] = {"value": cw, "text": f"{cw:.0%}"}
-        rec.doc["figures"][f"coverage_quantisation_{key}"] = {"value": cq, "text": f"{cq:.0%}"}
     verdict = "meets" if worst >= TARGET_COVERAGE and not failed else "does not meet"
     rec.figure("coverage_worst_key", worst,
                f"{worst:.0%} ({verdict} the target of >= {TARGET_COVERAGE:.0%} per key for "
@@ -423,6 +428,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=40, help="seeds of the coverage (default 40)")
     ap.add_argument("--coverage-duration", type=float, default=12.0,
                     help="log length of each coverage seed, s (default 12)")
+    ap.add_argument("--workers", type=int, default=2,
+                    help="processes the coverage seeds run on (default 2; 1: serially)")
     ap.add_argument("--fresh-cache", action="store_true",
                     help="compile into an empty cache folder, so that the cold call compiles")
     ap.add_argument("--skip", default="", help="parts not to run, comma-separated "
@@ -451,7 +458,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             growth(rec, [10.0, 20.0, 40.0, args.duration], [1, 2, 4, 6], 20.0, known)
     if "coverage" not in skip:
-        coverage(rec, args.seeds, args.coverage_duration)
+        coverage(rec, args.seeds, args.coverage_duration, max(1, args.workers))
     rec.line(f"{_load()} at the end")
     rec.write()
     if held is not None:
