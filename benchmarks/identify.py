@@ -33,7 +33,8 @@ One warm call is profiled (cProfile) to tell the multiple-shooting IPOPT phase f
 single-shooting SciPy ``least_squares`` phase.
 
 Run: ``python benchmarks/identify.py [--seeds N] [--coverage-duration S] [--workers N]
-[--fresh-cache] [--quick]``.
+[--v-stick V] [--restarts N] [--fresh-cache] [--quick]``.  ``--v-stick`` sets the stick band of
+the start and of the rig (the same model), ``--restarts`` the coverage fits' restarts.
 """
 
 from __future__ import annotations
@@ -76,6 +77,8 @@ START = load_preset().with_overrides({"drive": {"tau_e": 0.5e-3}})
 TRUTH = START.with_overrides({"drive": {"tau_e": 1e-3},
                               "plant": {"F_C": 5.0, "F_SC": 0.9, "F_V": 1.1, "J_h": 0.3,
                                         "zeta_1": 0.02}})
+#: The coverage's restarts (``--restarts``; empty: identify's default).
+RESTARTS: dict[str, int] = {}
 #: The six keys of issue 25.
 SIX = ("plant.F_C", "plant.F_SC", "plant.F_V", "plant.J_h", "plant.zeta_1", "drive.tau_e")
 #: The issue's targets.
@@ -342,7 +345,7 @@ def _fit_seed(seed: int, duration: float) -> dict[str, Any]:
     truth_cost = _truth_cost(log)
     begin = time.perf_counter()
     try:
-        fit = identify(START, [log], list(SIX))
+        fit = identify(START, [log], list(SIX), **RESTARTS)
     except IdentificationFailed as exc:
         return {"seed": seed, "wall": time.perf_counter() - begin, "failed": str(exc)}
     wall = time.perf_counter() - begin
@@ -428,6 +431,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=40, help="seeds of the coverage (default 40)")
     ap.add_argument("--coverage-duration", type=float, default=12.0,
                     help="log length of each coverage seed, s (default 12)")
+    ap.add_argument("--v-stick", type=float, default=None,
+                    help="friction.v_stick of the start and the rig, rad/s, in every part "
+                         "(default: the preset's)")
+    ap.add_argument("--restarts", type=int, default=None,
+                    help="identify's restarts in the coverage's fits (default: identify's)")
     ap.add_argument("--workers", type=int, default=2,
                     help="processes the coverage seeds run on (default 2; 1: serially)")
     ap.add_argument("--fresh-cache", action="store_true",
@@ -439,6 +447,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.quick:
         args.duration, args.coverage_duration, args.seeds = 4.0, 4.0, min(args.seeds, 2)
+    global START, TRUTH
+    if args.v_stick is not None:  # before the coverage's workers fork
+        START, TRUTH = (c.with_overrides({"friction": {"v_stick": args.v_stick}})
+                        for c in (START, TRUTH))
+    if args.restarts is not None:
+        RESTARTS["restarts"] = args.restarts
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
     held = tempfile.TemporaryDirectory(prefix="flexdesign-cache-") if args.fresh_cache else None
     if held is not None:
@@ -446,7 +460,9 @@ def main(argv: list[str] | None = None) -> int:
     from flexdesign.compile import cache_dir
     rec = Record("identify", __doc__)
     rec.line(f"{os.cpu_count()} cores, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', '-')}; "
-             f"{_load()} at the start; disk cache {'fresh' if held else cache_dir()}")
+             f"{_load()} at the start; disk cache {'fresh' if held else cache_dir()}; "
+             f"friction.v_stick = {START.friction.v_stick:g} rad/s, restarts "
+             f"{RESTARTS.get('restarts', 'identify default')}")
     known = {}
     if "speed" not in skip:
         known[args.duration] = speed(rec, args.duration, cache_dir())
