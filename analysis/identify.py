@@ -355,8 +355,8 @@ def identify(params: ParameterSet, records: Sequence[RigLog], keys: Sequence[str
     max_iterations : int
         Iterations of the multiple-shooting phase from one start.
     restarts : int
-        Restarts of the fit of the whole logs from its estimate perturbed by its covariance
-        (module docstring); the lowest cost kept.
+        Restarts of the fit at the screening horizon from its estimate perturbed by its
+        covariance (module docstring); the lowest cost kept.
 
     Raises
     ------
@@ -500,22 +500,24 @@ class _Fit:
         low = np.array([k.lower for k in est])
         high = np.array([k.upper for k in est])
         symbols = tuple(k.symbol for k in est)
+        root = None
         for i in range(count):
             note(f"identify: restart {i + 1} of {count} from the estimate of the first "
                  f"{n * self.loop.period:g} s")
-            se, corr, _ = self.errors(path, heads)
-            finite = np.isfinite(se)
-            cov = np.where(np.outer(finite, finite), corr * np.outer(se, se), 0.0)
-            w, vecs = np.linalg.eigh(np.nan_to_num(cov))
-            step = IDENTIFY_RESTART_SPREAD * vecs @ (np.sqrt(np.maximum(w, 0.0))
-                                                     * rng.standard_normal(len(est)))
+            if root is None:  # the best estimate's covariance: its eigenvectors, sqrt(eigenvalues)
+                se, corr, _ = self.errors(path, heads)
+                finite = np.isfinite(se)
+                cov = np.where(np.outer(finite, finite), corr * np.outer(se, se), 0.0)
+                w, vecs = np.linalg.eigh(np.nan_to_num(cov))
+                root = vecs, np.sqrt(np.maximum(w, 0.0))
+            step = IDENTIFY_RESTART_SPREAD * root[0] @ (root[1] * rng.standard_normal(len(est)))
             theta = np.clip(path.theta + step, low, high)
             out = _refine(self.loop, symbols, est, heads, theta, path.init, self.p,
                           self.sigma, self.state_scale, final=False)
             spent += out[5] if out is not None else 0
             if out is None or out[0] >= path.cost - IDENTIFY_SETTLED:
                 continue
-            lowered += 1
+            lowered, root = lowered + 1, None
             path = _Path(*out, stats=path.stats, window=path.window, horizons=path.horizons)
         if lowered and final:  # the restarts' steps are cheap ones: the fit's own finish
             out = _refine(self.loop, symbols, est, heads, path.theta, path.init, self.p,

@@ -131,9 +131,10 @@ IDENTIFY_MAX_REFINEMENTS = 80
 IDENTIFY_SETTLED = 0.05
 #: A key whose standard error exceeds this fraction of its estimate is reported unidentifiable.
 IDENTIFY_MAX_RELATIVE_ERROR = 0.5
-#: Restarts of the identification's fit of the whole logs from its estimate moved by a random
-#: draw from its covariance (flexdesign.analysis.identify): a stick event a sample early or late
-#: makes local minima a few standard errors from the truth's, which a restart can leave.
+#: Restarts of the identification's fit at the screening horizon (IDENTIFY_SCREEN_S) from its
+#: estimate moved by a random draw from its covariance (flexdesign.analysis.identify): a stick
+#: event made or unmade makes local minima a few standard errors from the truth's, which a
+#: restart can leave.
 IDENTIFY_RESTARTS = 8
 #: Spread of those restarts, in standard errors.
 IDENTIFY_RESTART_SPREAD = 3.0

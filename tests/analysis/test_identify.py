@@ -130,6 +130,7 @@ def test_the_encoder_error_covariance_is_the_quantisation_errors_over_random_gri
                 + encoder_error_covariance(gain[:, 500:], [theta[500:]], q))
     assert np.allclose(two, one_each)
 
+
 def test_the_chunked_passes_give_the_one_pass_readings_and_sensitivities():
     """A record longer than a chunk and not a whole number of them: the state carried between
     chunks gives what one accumulated pass over the whole record gives."""
